@@ -1,0 +1,1 @@
+"""Flight-control laws (plain Python) and their Python-FMU wrappers."""

@@ -1,0 +1,1 @@
+"""The co-simulation master, its command-line interface and the FMI helpers it uses."""

@@ -1,0 +1,127 @@
+"""The `hfv-cosim` command line: build, trim (and, as they come, run, compare, campaign)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+EXIT_USAGE = 2
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit code 2."""
+
+
+def _parse_params(items: list[str]) -> dict[str, float]:
+    params: dict[str, float] = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise CliError(f"--param expects NAME=VALUE, got '{item}'")
+        try:
+            params[name] = float(value)
+        except ValueError:
+            raise CliError(f"--param {name}: '{value}' is not a number") from None
+        if not math.isfinite(params[name]):
+            raise CliError(f"--param {name}: {value} is not finite")
+    return params
+
+
+def _plant_fmu(args: argparse.Namespace) -> Path:
+    from plant_fmu.build import ensure_built
+
+    if getattr(args, "fmu", None):
+        path = Path(args.fmu)
+        if not path.is_file():
+            raise CliError(f"plant FMU not found: {path}")
+        return path
+    return ensure_built(args.build_dir)
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    import hashlib
+
+    from plant_fmu.build import build
+
+    fmu = build(args.out)
+    digest = hashlib.sha256(fmu.read_bytes()).hexdigest()
+    print(f"built {fmu}  sha256 {digest}")
+    return 0
+
+
+def cmd_trim(args: argparse.Namespace) -> int:
+    from plant_fmu.trim import trim
+
+    fmu = _plant_fmu(args)
+    point = trim(fmu, V=args.V, h=args.h, parameters=_parse_params(args.param))
+    if args.json:
+        print(json.dumps(point.as_dict(), indent=2))
+        return 0
+    worst = max(point.residual, key=lambda k: abs(point.residual[k]))
+    rows = [
+        ("V", point.V, "ft/s", ""),
+        ("h", point.h, "ft", ""),
+        ("alpha = theta", math.degrees(point.alpha), "deg", f"{point.alpha:.9g} rad"),
+        ("gamma, Q", 0.0, "", "level flight"),
+        ("Phi", point.Phi, "-", "fuel equivalence ratio"),
+        ("delta_e", math.degrees(point.delta_e), "deg", f"{point.delta_e:.9g} rad"),
+        ("eta1", point.eta1, "-", "bending equilibrium"),
+        ("eta2", point.eta2, "-", "bending equilibrium"),
+    ]
+    print(f"Level-flight trim of {fmu.name} ({point.iterations} Newton iterations)")
+    print(f"  {'quantity':<14} {'value':>14}  {'unit':<5} note")
+    for name, value, unit, note in rows:
+        print(f"  {name:<14} {value:>14.9g}  {unit:<5} {note}")
+    print(f"  largest residual |{worst}| = {abs(point.residual[worst]):.2e}")
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hfv-cosim", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("build", help="build HfvPlant.fmu (native FMI 2.0, CS and ME)")
+    p.add_argument("--out", default="build/fmus", help="output directory (default: build/fmus)")
+    p.set_defaults(func=cmd_build)
+
+    p = sub.add_parser("trim", help="level-flight trim from the plant FMU's own derivatives")
+    p.add_argument("--V", type=float, default=7700.0, help="velocity, ft/s (default 7700)")
+    p.add_argument("--h", type=float, default=85000.0, help="altitude, ft (default 85000)")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help="override a plant parameter")
+    p.add_argument("--fmu", help="plant FMU to trim (default: the built one)")
+    p.add_argument("--build-dir", default="build/fmus", help="where the plant FMU is built on first use")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_trim)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script: one line and a non-zero exit on any error."""
+    from plant_fmu.build import BuildError
+    from plant_fmu.trim import PlantError, TrimError
+
+    args = make_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("hfv-cosim: interrupted", file=sys.stderr)
+        return 130
+    except (CliError, BuildError, TrimError, PlantError, KeyError, ValueError, OSError) as exc:
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if isinstance(exc, KeyError):
+            message = str(exc.args[0]) if exc.args else "unknown key"
+        print(f"hfv-cosim: error: {message}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as exc:  # the last line of defence: still one line, no traceback
+        if os.environ.get("HFV_COSIM_DEBUG"):
+            raise
+        print(f"hfv-cosim: internal error: {type(exc).__name__}: {exc}".splitlines()[0], file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,136 @@
+"""Raw FMI 2.0 calls through ctypes, with status codes returned instead of raised.
+
+FMPy's wrappers raise on any status above Warning; a master that must react to
+Discard, a fuzzer that must see every status, and a benchmark that wants the
+bare cost of a call need the C functions as they are. Also: callbacks whose
+logger keeps the FMU's messages, usable with FMPy's `instantiate(callbacks=...)`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from ctypes import POINTER, byref, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+from dataclasses import dataclass
+from pathlib import Path
+
+from fmpy import calloc, free
+from fmpy.fmi2 import (
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2EventInfo,
+)
+
+STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+ModelExchange, CoSimulation = 0, 1
+DoStepStatus, PendingStatus, LastSuccessfulTime, Terminated = 0, 1, 2, 3
+
+
+@dataclass
+class LogRecord:
+    instance: str
+    status: int
+    category: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"[{STATUS[self.status] if 0 <= self.status < 6 else self.status}] {self.message}"
+
+
+class LogCapture:
+    """FMI 2.0 callbacks whose logger stores every message (optionally echoing them)."""
+
+    def __init__(self, echo: bool = False):
+        self.records: list[LogRecord] = []
+        self.echo = echo
+
+        def log(env, instance, status, category, message):
+            rec = LogRecord((instance or b"").decode(errors="replace"), status,
+                            (category or b"").decode(errors="replace"),
+                            (message or b"").decode(errors="replace"))
+            self.records.append(rec)
+            if self.echo:
+                print(rec)
+
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(log)
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:  # FMPy's native proxy formats the variadic arguments of the message
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(byref(self.callbacks))
+        except Exception:
+            pass
+
+    def last(self, min_status: int = 1) -> str:
+        """The last message of at least the given status, or ''."""
+        for rec in reversed(self.records):
+            if rec.status >= min_status:
+                return rec.message
+        return ""
+
+    def clear(self) -> None:
+        self.records.clear()
+
+
+_VR = POINTER(c_uint)
+_DBL = POINTER(c_double)
+_SIGNATURES = {
+    "fmi2Instantiate": (c_void_p, [c_char_p, c_int, c_char_p, c_char_p, c_void_p, c_int, c_int]),
+    "fmi2FreeInstance": (None, [c_void_p]),
+    "fmi2SetDebugLogging": (c_int, [c_void_p, c_int, c_size_t, POINTER(c_char_p)]),
+    "fmi2SetupExperiment": (c_int, [c_void_p, c_int, c_double, c_double, c_int, c_double]),
+    "fmi2EnterInitializationMode": (c_int, [c_void_p]),
+    "fmi2ExitInitializationMode": (c_int, [c_void_p]),
+    "fmi2Terminate": (c_int, [c_void_p]),
+    "fmi2Reset": (c_int, [c_void_p]),
+    "fmi2GetReal": (c_int, [c_void_p, _VR, c_size_t, _DBL]),
+    "fmi2SetReal": (c_int, [c_void_p, _VR, c_size_t, _DBL]),
+    "fmi2GetInteger": (c_int, [c_void_p, _VR, c_size_t, POINTER(c_int)]),
+    "fmi2GetFMUstate": (c_int, [c_void_p, POINTER(c_void_p)]),
+    "fmi2SetFMUstate": (c_int, [c_void_p, c_void_p]),
+    "fmi2FreeFMUstate": (c_int, [c_void_p, POINTER(c_void_p)]),
+    "fmi2SerializedFMUstateSize": (c_int, [c_void_p, c_void_p, POINTER(c_size_t)]),
+    "fmi2SerializeFMUstate": (c_int, [c_void_p, c_void_p, c_char_p, c_size_t]),
+    "fmi2DeSerializeFMUstate": (c_int, [c_void_p, c_char_p, c_size_t, POINTER(c_void_p)]),
+    "fmi2DoStep": (c_int, [c_void_p, c_double, c_double, c_int]),
+    "fmi2GetRealStatus": (c_int, [c_void_p, c_int, _DBL]),
+    "fmi2GetBooleanStatus": (c_int, [c_void_p, c_int, POINTER(c_int)]),
+    "fmi2EnterEventMode": (c_int, [c_void_p]),
+    "fmi2NewDiscreteStates": (c_int, [c_void_p, POINTER(fmi2EventInfo)]),
+    "fmi2EnterContinuousTimeMode": (c_int, [c_void_p]),
+    "fmi2CompletedIntegratorStep": (c_int, [c_void_p, c_int, POINTER(c_int), POINTER(c_int)]),
+    "fmi2SetTime": (c_int, [c_void_p, c_double]),
+    "fmi2SetContinuousStates": (c_int, [c_void_p, _DBL, c_size_t]),
+    "fmi2GetDerivatives": (c_int, [c_void_p, _DBL, c_size_t]),
+    "fmi2GetContinuousStates": (c_int, [c_void_p, _DBL, c_size_t]),
+    "fmi2GetNominalsOfContinuousStates": (c_int, [c_void_p, _DBL, c_size_t]),
+    "fmi2GetEventIndicators": (c_int, [c_void_p, _DBL, c_size_t]),
+}
+
+
+def binary_path(unzip_dir: Path | str, model_identifier: str) -> Path:
+    """The linux64 shared library of an extracted FMI 2.0 FMU."""
+    return Path(unzip_dir) / "binaries" / "linux64" / f"{model_identifier}.so"
+
+
+class RawFmu2:
+    """The shared library of an FMI 2.0 FMU with typed ctypes functions (`lib.fmi2DoStep(...)`)."""
+
+    def __init__(self, library: Path | str):
+        self.path = Path(library)
+        self.lib = ctypes.CDLL(str(self.path))
+        for name, (restype, argtypes) in _SIGNATURES.items():
+            fn = getattr(self.lib, name)
+            fn.restype, fn.argtypes = restype, argtypes
+            setattr(self, name, fn)
+
+    @staticmethod
+    def vrs(values) -> ctypes.Array:
+        return (c_uint * len(values))(*values)
+
+    @staticmethod
+    def reals(values) -> ctypes.Array:
+        return (c_double * len(values))(*values)

@@ -1,0 +1,138 @@
+/* HFV plant: equations of shared/spec/hfv-plant.md. Everything specific to the
+ * vehicle is here; the FMI glue and the solver know nothing of it. */
+#include <math.h>
+#include <stdio.h>
+#include "model.h"
+
+#define P(name) r[vr_##name]
+#define HALF_PI 1.5707963267948966
+
+typedef struct {
+    double alpha, qbar, T, D, L, M, Phi, delta_e;
+} Aero;
+
+static double clamp(double v, double lo, double hi)
+{
+    return v < lo ? lo : (v > hi ? hi : v);
+}
+
+static void aero(const double *r, const double *x, Aero *a)
+{
+    const double Phi = clamp(P(Phi), P(Phi_min), P(Phi_max));
+    const double de = clamp(P(delta_e), P(delta_e_min), P(delta_e_max));
+    const double al = x[vr_theta] - x[vr_gamma];
+    const double al2 = al * al;
+    const double rho = P(rho0) * exp(-(x[vr_h] - P(h0)) / P(hs));
+    const double qbar = 0.5 * rho * x[vr_V] * x[vr_V];
+    const double qS = qbar * P(S);
+
+    a->Phi = Phi;
+    a->delta_e = de;
+    a->alpha = al;
+    a->qbar = qbar;
+    a->T = al2 * al * (P(beta1) * Phi + P(beta2)) + al2 * (P(beta3) * Phi + P(beta4))
+         + al * (P(beta5) * Phi + P(beta6)) + P(beta7) * Phi + P(beta8);
+    a->D = qS * (P(CD_a2) * al2 + P(CD_a) * al + P(CD_de2) * de * de + P(CD_de) * de + P(CD_0));
+    a->L = qS * (P(CL_a) * al + P(CL_de) * de + P(CL_0));
+    a->M = P(zT) * a->T + qS * P(cbar) * (P(CM_a2) * al2 + P(CM_a) * al + P(CM_0) + P(c_e) * de);
+}
+
+static void derivatives(const double *r, const double *x, const Aero *a, double *dx)
+{
+    const double V = x[vr_V], gamma = x[vr_gamma], al = a->alpha;
+    const double sg = sin(gamma), cg = cos(gamma);
+    const double N1 = P(N1_a2) * al * al + P(N1_a) * al + P(N1_0);
+    const double N2 = P(N2_a2) * al * al + P(N2_a) * al + P(N2_de) * a->delta_e + P(N2_0);
+    /* Bending accelerations without the inertial coupling term. */
+    const double F1 = N1 - 2.0 * P(zeta1) * P(omega1) * x[vr_eta1_dot] - P(omega1) * P(omega1) * x[vr_eta1];
+    const double F2 = N2 - 2.0 * P(zeta2) * P(omega2) * x[vr_eta2_dot] - P(omega2) * P(omega2) * x[vr_eta2];
+    /* The 3x3 system of the spec, [Iyy -psi1 -psi2; psi1 1 0; psi2 0 1] [Q' e1'' e2''] = [M F1 F2],
+     * eliminated in closed form. */
+    const double Qdot = (a->M + P(psi1) * F1 + P(psi2) * F2)
+                      / (P(Iyy) + P(psi1) * P(psi1) + P(psi2) * P(psi2));
+
+    dx[vr_V] = (a->T * cos(al) - a->D) / P(m) - P(g) * sg;
+    dx[vr_h] = V * sg;
+    dx[vr_gamma] = (a->L + a->T * sin(al)) / (P(m) * V) - P(g) * cg / V;
+    dx[vr_theta] = x[vr_Q];
+    dx[vr_Q] = Qdot;
+    dx[vr_eta1] = x[vr_eta1_dot];
+    dx[vr_eta1_dot] = F1 - P(psi1) * Qdot;
+    dx[vr_eta2] = x[vr_eta2_dot];
+    dx[vr_eta2_dot] = F2 - P(psi2) * Qdot;
+}
+
+void model_initial_states(double *r)
+{
+    r[vr_V] = P(V_init);
+    r[vr_h] = P(h_init);
+    r[vr_gamma] = P(gamma_init);
+    r[vr_theta] = P(theta_init);
+    r[vr_Q] = P(Q_init);
+    r[vr_eta1] = P(eta1_init);
+    r[vr_eta1_dot] = P(eta1_dot_init);
+    r[vr_eta2] = P(eta2_init);
+    r[vr_eta2_dot] = P(eta2_dot_init);
+}
+
+#define REQUIRE(cond, ...) \
+    do { if (!(cond)) { snprintf(reason, MODEL_REASON_SIZE, __VA_ARGS__); return 1; } } while (0)
+
+int model_check_parameters(const double *r, char reason[MODEL_REASON_SIZE])
+{
+    REQUIRE(P(m) > 0, "mass m = %g must be positive", P(m));
+    REQUIRE(P(Iyy) > 0, "inertia Iyy = %g must be positive", P(Iyy));
+    REQUIRE(P(rho0) > 0, "density rho0 = %g must be positive", P(rho0));
+    REQUIRE(P(hs) > 0, "scale height hs = %g must be positive", P(hs));
+    REQUIRE(P(S) > 0, "reference area S = %g must be positive", P(S));
+    REQUIRE(P(cbar) > 0, "chord cbar = %g must be positive", P(cbar));
+    REQUIRE(P(omega1) > 0 && P(omega2) > 0, "bending frequencies omega1 = %g, omega2 = %g must be positive",
+            P(omega1), P(omega2));
+    REQUIRE(P(zeta1) >= 0 && P(zeta2) >= 0, "bending damping zeta1 = %g, zeta2 = %g must not be negative",
+            P(zeta1), P(zeta2));
+    REQUIRE(P(Phi_min) <= P(Phi_max), "Phi_min = %g exceeds Phi_max = %g", P(Phi_min), P(Phi_max));
+    REQUIRE(P(delta_e_min) <= P(delta_e_max), "delta_e_min = %g exceeds delta_e_max = %g",
+            P(delta_e_min), P(delta_e_max));
+    return 0;
+}
+
+int model_check_state(const double *r, const double *x, char reason[MODEL_REASON_SIZE])
+{
+    int i;
+    (void)r;
+    for (i = 0; i < MODEL_N_STATES; i++)
+        REQUIRE(isfinite(x[i]), "state %s is not finite", model_variables[i].name);
+    REQUIRE(x[vr_V] > 0, "velocity V = %g ft/s is not positive", x[vr_V]);
+    REQUIRE(x[vr_h] > 0, "altitude h = %g ft is not positive", x[vr_h]);
+    REQUIRE(fabs(x[vr_gamma]) < HALF_PI, "flight-path angle gamma = %g rad is beyond 90 deg", x[vr_gamma]);
+    REQUIRE(fabs(x[vr_theta] - x[vr_gamma]) < HALF_PI, "angle of attack alpha = %g rad is beyond 90 deg",
+            x[vr_theta] - x[vr_gamma]);
+    return 0;
+}
+
+int model_derivatives(const double *r, const double *x, double *dx, char reason[MODEL_REASON_SIZE])
+{
+    Aero a;
+    int i;
+    if (model_check_state(r, x, reason)) return 1;
+    aero(r, x, &a);
+    derivatives(r, x, &a, dx);
+    for (i = 0; i < MODEL_N_STATES; i++)
+        REQUIRE(isfinite(dx[i]), "derivative of %s is not finite", model_variables[i].name);
+    return 0;
+}
+
+void model_outputs(double *r)
+{
+    Aero a;
+    aero(r, r, &a);
+    derivatives(r, r, &a, r + vr_der_V);
+    r[vr_alpha] = a.alpha;
+    r[vr_qbar] = a.qbar;
+    r[vr_T] = a.T;
+    r[vr_D] = a.D;
+    r[vr_L] = a.L;
+    r[vr_M] = a.M;
+    r[vr_Phi_applied] = a.Phi;
+    r[vr_delta_e_applied] = a.delta_e;
+}

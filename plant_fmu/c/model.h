@@ -1,0 +1,56 @@
+/* What a model provides to the generic FMI 2.0 glue (fmi2_glue.c).
+ *
+ * A model keeps all its real variables in one array r[MODEL_N_REALS] indexed
+ * by value reference (model_variables.h, generated from plant_fmu/variables.py).
+ * The states occupy value references 0 .. MODEL_N_STATES-1 and their
+ * derivatives the next MODEL_N_STATES, so a state vector is a view into r.
+ */
+#ifndef MODEL_H
+#define MODEL_H
+
+#include <stddef.h>
+#include "model_variables.h"
+
+typedef enum {
+    CAUSALITY_PARAMETER,
+    CAUSALITY_INPUT,
+    CAUSALITY_OUTPUT,
+    CAUSALITY_LOCAL
+} Causality;
+
+typedef enum {
+    VARIABILITY_FIXED,
+    VARIABILITY_TUNABLE,
+    VARIABILITY_CONTINUOUS
+} Variability;
+
+typedef struct {
+    const char *name;
+    Causality causality;
+    Variability variability;
+    double start;
+    double nominal;
+} VariableInfo;
+
+/* Generated table, one entry per value reference. */
+extern const VariableInfo model_variables[MODEL_N_REALS];
+
+#define MODEL_REASON_SIZE 256
+
+/* Set the states in r from the initial-value parameters in r. */
+void model_initial_states(double *r);
+
+/* 0 if the parameters in r are usable; otherwise nonzero and a reason. */
+int model_check_parameters(const double *r, char reason[MODEL_REASON_SIZE]);
+
+/* 0 if the state x lies inside the model's validity envelope; otherwise nonzero and a reason. */
+int model_check_state(const double *r, const double *x, char reason[MODEL_REASON_SIZE]);
+
+/* Derivatives dx at state x, with parameters and inputs from r. Nonzero with a
+ * reason if x is outside the envelope or a derivative is not finite. */
+int model_derivatives(const double *r, const double *x, double *dx, char reason[MODEL_REASON_SIZE]);
+
+/* Fill the calculated variables of r (outputs and derivatives) from the states and inputs in r. */
+void model_outputs(double *r);
+
+#endif

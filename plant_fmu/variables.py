@@ -1,0 +1,234 @@
+"""The plant FMU's variables: the one source of truth.
+
+Both the C value references (`model_variables.h/.c`) and `modelDescription.xml`
+are generated from the table below, so the two cannot disagree. Values and
+names follow `shared/spec/hfv-plant.md`; the flexible-mode coefficients are the
+project's documented assumptions from that file.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+MODEL_NAME = "HfvPlant"
+DESCRIPTION = (
+    "Longitudinal flexible air-breathing hypersonic vehicle (Parker et al. 2007, "
+    "as used by Bu and Qi 2022), per unit width, US customary units"
+)
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class Unit:
+    """An FMI unit with its SI base-unit exponents and factor (value_SI = factor * value)."""
+
+    name: str
+    factor: float = 1.0
+    base: dict[str, int] = field(default_factory=dict)
+    display: tuple[str, float] | None = None  # (name, factor from this unit to display)
+
+
+UNITS = [
+    Unit("ft", 0.3048, {"m": 1}),
+    Unit("ft2/ft", 0.3048, {"m": 1}),
+    Unit("ft/s", 0.3048, {"m": 1, "s": -1}),
+    Unit("ft/s2", 0.3048, {"m": 1, "s": -2}),
+    Unit("s", 1.0, {"s": 1}),
+    Unit("1/s", 1.0, {"s": -1}),
+    Unit("1/s2", 1.0, {"s": -2}),
+    Unit("1/(s2.rad)", 1.0, {"s": -2, "rad": -1}),
+    Unit("1/(s2.rad2)", 1.0, {"s": -2, "rad": -2}),
+    Unit("rad", 1.0, {"rad": 1}, ("deg", 1 / DEG)),
+    Unit("rad/s", 1.0, {"rad": 1, "s": -1}, ("deg/s", 1 / DEG)),
+    Unit("rad/s2", 1.0, {"rad": 1, "s": -2}, ("deg/s2", 1 / DEG)),
+    Unit("1/rad", 1.0, {"rad": -1}),
+    Unit("1/rad2", 1.0, {"rad": -2}),
+    Unit("slug/ft", 14.59390294 / 0.3048, {"kg": 1, "m": -1}),
+    Unit("slug.ft2/ft", 14.59390294 * 0.3048, {"kg": 1, "m": 1}),
+    Unit("slug/ft3", 14.59390294 / 0.3048**3, {"kg": 1, "m": -3}),
+    Unit("lbf/ft2", 4.448221615 / 0.3048**2, {"kg": 1, "m": -1, "s": -2}),
+    Unit("lbf/ft", 4.448221615 / 0.3048, {"kg": 1, "s": -2}),
+    Unit("lbf/(ft.rad)", 4.448221615 / 0.3048, {"kg": 1, "s": -2, "rad": -1}),
+    Unit("lbf/(ft.rad2)", 4.448221615 / 0.3048, {"kg": 1, "s": -2, "rad": -2}),
+    Unit("lbf/(ft.rad3)", 4.448221615 / 0.3048, {"kg": 1, "s": -2, "rad": -3}),
+    Unit("lbf.ft/ft", 4.448221615, {"kg": 1, "m": 1, "s": -2}),
+]
+UNIT_NAMES = {u.name for u in UNITS}
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One FMI scalar variable of type Real."""
+
+    name: str
+    causality: str  # parameter | input | output | local
+    variability: str  # fixed | tunable | continuous
+    unit: str | None
+    description: str
+    start: float | None = None
+    nominal: float | None = None
+    derivative_of: str | None = None
+    # Outputs and derivatives: the states and inputs they depend on (ModelStructure).
+    depends: tuple[str, ...] = ()
+    # Parameters whose default is the trim point, filled in by the builder.
+    trimmed: bool = False
+
+    @property
+    def initial(self) -> str | None:
+        """The FMI 2.0 `initial` attribute this variable is declared with."""
+        if self.causality in ("parameter", "input"):
+            return "exact" if self.causality == "parameter" else None
+        return "calculated"
+
+    @property
+    def display_unit(self) -> str | None:
+        for unit in UNITS:
+            if unit.name == self.unit and unit.display:
+                return unit.display[0]
+        return None
+
+
+RIGID = ("V", "h", "gamma", "theta", "Q")
+INPUTS = ("Phi", "delta_e")
+_AERO = ("V", "h", "gamma", "theta", "Phi", "delta_e")
+_FLEX = ("eta1", "eta1_dot", "eta2", "eta2_dot")
+
+# name, unit, description, nominal, derivative unit, depends of the derivative
+_STATES = [
+    ("V", "ft/s", "velocity", 1e4, "ft/s2", _AERO),
+    ("h", "ft", "altitude", 1e5, "ft/s", ("V", "gamma")),
+    ("gamma", "rad", "flight-path angle", 1.0, "rad/s", _AERO),
+    ("theta", "rad", "pitch angle", 1.0, "rad/s", ("Q",)),
+    ("Q", "rad/s", "pitch rate", 1.0, "rad/s2", _AERO + _FLEX),
+    ("eta1", None, "first bending mode (generalized coordinate)", 1.0, "1/s", ("eta1_dot",)),
+    ("eta1_dot", "1/s", "rate of the first bending mode", 1.0, "1/s2", _AERO + _FLEX),
+    ("eta2", None, "second bending mode (generalized coordinate)", 1.0, "1/s", ("eta2_dot",)),
+    ("eta2_dot", "1/s", "rate of the second bending mode", 1.0, "1/s2", _AERO + _FLEX),
+]
+STATES = tuple(s[0] for s in _STATES)
+
+# Seed's initial condition; the builder replaces the `trimmed` ones by the trim it computes.
+_SEED_INITIAL = {"V": 7700.0, "h": 85000.0, "gamma": 0.0, "theta": 1.62 * DEG, "Q": 0.0,
+                 "eta1": 0.97, "eta1_dot": 0.0, "eta2": 0.80, "eta2_dot": 0.0}
+_TRIMMED_STATES = ("theta", "eta1", "eta2")
+
+# name, unit, value, description
+_COEFFICIENTS = [
+    ("m", "slug/ft", 300.0, "mass"),
+    ("Iyy", "slug.ft2/ft", 5.0e5, "pitch moment of inertia"),
+    ("g", "ft/s2", 32.174, "gravitational acceleration"),
+    ("S", "ft2/ft", 17.0, "reference area"),
+    ("cbar", "ft", 17.0, "mean aerodynamic chord"),
+    ("zT", "ft", 8.36, "thrust moment arm"),
+    ("rho0", "slug/ft3", 6.7429e-5, "air density at h0"),
+    ("h0", "ft", 85000.0, "reference altitude of the density model"),
+    ("hs", "ft", 21358.8, "density scale height"),
+    ("CL_a", "1/rad", 4.6773, "lift coefficient, alpha term"),
+    ("CL_de", "1/rad", 0.76224, "lift coefficient, elevator term"),
+    ("CL_0", None, -1.8714e-2, "lift coefficient, constant term"),
+    ("CD_a2", "1/rad2", 5.8224, "drag coefficient, alpha^2 term"),
+    ("CD_a", "1/rad", -4.5315e-2, "drag coefficient, alpha term"),
+    ("CD_de2", "1/rad2", 0.81993, "drag coefficient, delta_e^2 term"),
+    ("CD_de", "1/rad", 2.7699e-4, "drag coefficient, delta_e term"),
+    ("CD_0", None, 1.0131e-2, "drag coefficient, constant term"),
+    ("CM_a2", "1/rad2", 6.2926, "pitch moment coefficient, alpha^2 term"),
+    ("CM_a", "1/rad", 2.1335, "pitch moment coefficient, alpha term"),
+    ("CM_0", None, 0.18979, "pitch moment coefficient, constant term"),
+    ("c_e", "1/rad", -1.2897, "pitch moment coefficient, elevator term"),
+    ("beta1", "lbf/(ft.rad3)", -3.7693e5, "thrust fit, alpha^3 Phi term"),
+    ("beta2", "lbf/(ft.rad3)", -3.7225e4, "thrust fit, alpha^3 term"),
+    ("beta3", "lbf/(ft.rad2)", 2.6814e4, "thrust fit, alpha^2 Phi term"),
+    ("beta4", "lbf/(ft.rad2)", -1.7277e4, "thrust fit, alpha^2 term"),
+    ("beta5", "lbf/(ft.rad)", 3.5542e4, "thrust fit, alpha Phi term"),
+    ("beta6", "lbf/(ft.rad)", -2.4216e3, "thrust fit, alpha term"),
+    ("beta7", "lbf/ft", 6.3785e3, "thrust fit, Phi term"),
+    ("beta8", "lbf/ft", -1.0090e2, "thrust fit, constant term"),
+    ("zeta1", None, 0.02, "damping ratio of the first bending mode (assumed)"),
+    ("zeta2", None, 0.02, "damping ratio of the second bending mode (assumed)"),
+    ("omega1", "rad/s", 21.6, "natural frequency of the first bending mode (assumed)"),
+    ("omega2", "rad/s", 50.2, "natural frequency of the second bending mode (assumed)"),
+    ("psi1", None, 10.0, "inertial coupling of pitch and the first mode (assumed)"),
+    ("psi2", None, -8.0, "inertial coupling of pitch and the second mode (assumed)"),
+    ("N1_a2", "1/(s2.rad2)", 0.0, "first generalized force, alpha^2 term (assumed)"),
+    ("N1_a", "1/(s2.rad)", 7877.1, "first generalized force, alpha term (assumed)"),
+    ("N1_0", "1/s2", 226.28, "first generalized force, constant term (assumed)"),
+    ("N2_a2", "1/(s2.rad2)", 0.0, "second generalized force, alpha^2 term (assumed)"),
+    ("N2_a", "1/(s2.rad)", 17545.0, "second generalized force, alpha term (assumed)"),
+    ("N2_de", "1/(s2.rad)", 2302.3, "second generalized force, elevator term (assumed)"),
+    ("N2_0", "1/s2", 1008.0, "second generalized force, constant term (assumed)"),
+]
+
+_LIMITS = [
+    ("Phi_min", None, 0.05, "lower limit of the fuel equivalence ratio"),
+    ("Phi_max", None, 1.5, "upper limit of the fuel equivalence ratio"),
+    ("delta_e_min", "rad", -30 * DEG, "lower limit of the elevator deflection"),
+    ("delta_e_max", "rad", 30 * DEG, "upper limit of the elevator deflection"),
+]
+
+# Calculated outputs beyond the states: name, unit, description, depends.
+_OUTPUTS = [
+    ("alpha", "rad", "angle of attack (theta - gamma)", ("gamma", "theta")),
+    ("qbar", "lbf/ft2", "dynamic pressure", ("V", "h")),
+    ("T", "lbf/ft", "thrust", ("gamma", "theta", "Phi")),
+    ("D", "lbf/ft", "drag", ("V", "h", "gamma", "theta", "delta_e")),
+    ("L", "lbf/ft", "lift", ("V", "h", "gamma", "theta", "delta_e")),
+    ("M", "lbf.ft/ft", "pitching moment", _AERO),
+    ("Phi_applied", None, "applied (saturated) fuel equivalence ratio", ("Phi",)),
+    ("delta_e_applied", "rad", "applied (saturated) elevator deflection", ("delta_e",)),
+]
+
+
+def _build_table() -> list[Variable]:
+    table: list[Variable] = []
+    for name, unit, desc, nominal, _, _ in _STATES:
+        table.append(Variable(name, "output", "continuous", unit, desc, nominal=nominal,
+                              depends=(name,)))
+    for name, _, desc, _, dunit, deps in _STATES:
+        table.append(Variable(f"der({name})", "local", "continuous", dunit,
+                              f"time derivative of {name}", derivative_of=name, depends=deps))
+    table.append(Variable("Phi", "input", "continuous", None,
+                          "fuel equivalence ratio command", trimmed=True, start=0.0))
+    table.append(Variable("delta_e", "input", "continuous", "rad",
+                          "elevator deflection command", trimmed=True, start=0.0))
+    for name, unit, desc, deps in _OUTPUTS:
+        table.append(Variable(name, "output", "continuous", unit, desc, depends=deps))
+    for name, unit, desc, _, _, _ in _STATES:
+        table.append(Variable(f"{name}_init", "parameter", "fixed", unit,
+                              f"initial {desc}" + (" (trim by default)" if name in _TRIMMED_STATES else ""),
+                              start=_SEED_INITIAL[name], trimmed=name in _TRIMMED_STATES))
+    for name, unit, value, desc in _COEFFICIENTS + _LIMITS:
+        table.append(Variable(name, "parameter", "fixed", unit, desc, start=value))
+    table.append(Variable("solver_step", "parameter", "fixed", "s",
+                          "internal fixed step of the co-simulation RK4 solver", start=1e-3))
+    return table
+
+
+VARIABLES: tuple[Variable, ...] = tuple(_build_table())
+BY_NAME = {v.name: v for v in VARIABLES}
+VALUE_REFERENCE = {v.name: i for i, v in enumerate(VARIABLES)}
+INIT_PARAMETER = {s: f"{s}_init" for s in STATES}
+
+
+def with_starts(starts: dict[str, float]) -> tuple[Variable, ...]:
+    """The table with the given start values replaced (used to bake the trim in)."""
+    from dataclasses import replace
+
+    unknown = set(starts) - set(BY_NAME)
+    if unknown:
+        raise KeyError(f"unknown plant variables: {', '.join(sorted(unknown))}")
+    return tuple(replace(v, start=starts[v.name]) if v.name in starts else v for v in VARIABLES)
+
+
+def _check_table() -> None:
+    n = len(STATES)
+    for i, s in enumerate(STATES):
+        assert VARIABLES[i].name == s and VARIABLES[n + i].derivative_of == s
+    for v in VARIABLES:
+        assert v.unit is None or v.unit in UNIT_NAMES, v.unit
+        assert all(d in STATES or d in INPUTS for d in v.depends), v.name
+    assert len(BY_NAME) == len(VARIABLES)
+
+
+_check_table()
