@@ -9,7 +9,7 @@ logger keeps the FMU's messages, usable with FMPy's `instantiate(callbacks=...)`
 from __future__ import annotations
 
 import ctypes
-from ctypes import POINTER, byref, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+from ctypes import POINTER, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,12 +57,8 @@ class LogCapture:
         self.callbacks.logger = fmi2CallbackLoggerTYPE(log)
         self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:  # FMPy's native proxy formats the variadic arguments of the message
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(byref(self.callbacks))
-        except Exception:
-            pass
+        # Not FMPy's addLoggerProxy: it keeps one process-wide pointer to the last
+        # Python logger registered, which dangles once that logger is collected.
 
     def last(self, min_status: int = 1) -> str:
         """The last message of at least the given status, or ''."""

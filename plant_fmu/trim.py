@@ -157,8 +157,11 @@ def trim(fmu: Path | str, V: float = 7700.0, h: float = 85000.0,
     """
     if not (np.isfinite(V) and V > 0 and np.isfinite(h) and h > 0):
         raise TrimError(f"trim needs a positive finite V and h, got V={V}, h={h}")
-    with PlantModel(fmu, parameters) as plant:
-        limits = {k: plant.parameter(k) for k in ("Phi_min", "Phi_max", "delta_e_min", "delta_e_max")}
+    parameters = dict(parameters or {})
+    # Search without the actuator limits (a saturated input has no gradient), check them after.
+    unlimited = {**parameters, "Phi_min": -1e3, "Phi_max": 1e3, "delta_e_min": -10.0, "delta_e_max": 10.0}
+    with PlantModel(fmu, unlimited) as plant:
+        limits = {k: parameters.get(k, plant.start[k]) for k in ("Phi_min", "Phi_max", "delta_e_min", "delta_e_max")}
 
         def unpack(z):
             alpha, phi, de, e1, e2 = z

@@ -1,0 +1,88 @@
+"""Session fixtures: the real plant FMU, built once from this checkout."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Model, FMU2Slave
+
+from cosim.fmi2_ctypes import LogCapture
+from plant_fmu.build import build
+
+
+@pytest.fixture(scope="session")
+def plant_fmu(tmp_path_factory) -> Path:
+    """HfvPlant.fmu built by the project's builder."""
+    return build(tmp_path_factory.mktemp("fmus"))
+
+
+@pytest.fixture(scope="session")
+def plant_dir(plant_fmu, tmp_path_factory) -> Path:
+    """The plant FMU extracted once."""
+    return Path(extract(str(plant_fmu), str(tmp_path_factory.mktemp("plant_unzipped"))))
+
+
+@pytest.fixture(scope="session")
+def plant_md(plant_fmu):
+    return read_model_description(str(plant_fmu))
+
+
+@pytest.fixture(scope="session")
+def vr(plant_md) -> dict[str, int]:
+    return {v.name: v.valueReference for v in plant_md.modelVariables}
+
+
+class Instance:
+    """An FMPy instance of the plant with a log that keeps the FMU's messages."""
+
+    def __init__(self, md, unzip_dir, kind: str, name: str, start: dict[str, float] | None = None):
+        cls = FMU2Slave if kind == "cs" else FMU2Model
+        ident = (md.coSimulation if kind == "cs" else md.modelExchange).modelIdentifier
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.log = LogCapture()
+        self.fmu = cls(guid=md.guid, unzipDirectory=str(unzip_dir), modelIdentifier=ident, instanceName=name)
+        self.fmu.instantiate(callbacks=self.log.callbacks)
+        self.fmu.setupExperiment(startTime=0.0)
+        if start:
+            self.set(**start)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+
+    def set(self, **values: float) -> None:
+        self.fmu.setReal([self.vr[k] for k in values], list(values.values()))
+
+    def get(self, *names: str) -> list[float]:
+        return self.fmu.getReal([self.vr[k] for k in names])
+
+    def free(self) -> None:
+        self.fmu.freeInstance()
+
+
+@pytest.fixture
+def make_instance(plant_md, plant_dir):
+    """Factory of initialized plant instances ('cs' or 'me'), freed after the test."""
+    made: list[Instance] = []
+
+    def make(kind: str = "cs", name: str = "plant", **start: float) -> Instance:
+        inst = Instance(plant_md, plant_dir, kind, name, start)
+        made.append(inst)
+        return inst
+
+    yield make
+    for inst in made:
+        inst.free()
+
+
+@pytest.fixture(scope="session")
+def plant_copy(plant_fmu, tmp_path_factory):
+    """A writable copy of the plant FMU, for tests that modify one."""
+
+    def copy(name: str) -> Path:
+        dest = tmp_path_factory.mktemp("copy") / name
+        shutil.copyfile(plant_fmu, dest)
+        return dest
+
+    return copy

@@ -1,0 +1,158 @@
+"""Co-simulation stepping: fourth-order convergence, partial sub-steps, CS against ME, rollback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from scipy.integrate import solve_ivp
+
+from plant_fmu.trim import PlantModel
+from plant_fmu.variables import BY_NAME, STATES
+
+# A perturbed start, so that the short period and both bending modes move.
+START = {"Q_init": 0.01, "eta1_dot_init": 0.5, "eta2_dot_init": -0.5}
+NOMINAL = np.array([BY_NAME[s].nominal for s in STATES])
+
+
+def run_cs(make_instance, solver_step: float, comm_step: float, stop: float, **start) -> np.ndarray:
+    """States at every communication point after t = 0 (one row each)."""
+    inst = make_instance("cs", solver_step=solver_step, **{**START, **start})
+    n = int(round(stop / comm_step))
+    rows = []
+    for k in range(n):
+        inst.fmu.doStep(k * comm_step, comm_step)
+        rows.append(inst.get(*STATES))
+    return np.array(rows)
+
+
+def amplitude_error(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Largest error of each state over the run, relative to that state's amplitude."""
+    return np.max(np.abs(x - reference), axis=0) / np.max(np.abs(reference), axis=0)
+
+
+@pytest.fixture(scope="module")
+def reference(plant_fmu):
+    """x at t = 0.1, 0.2, ... 1 s from the ME derivatives with a tight DOP853 (rtol 1e-11)."""
+    with PlantModel(plant_fmu, START) as plant:
+        x0 = np.array([plant.parameter(f"{s}_init") for s in STATES])
+        u = np.array([plant.parameter("Phi"), plant.parameter("delta_e")])
+        sol = solve_ivp(lambda t, x: plant.derivatives(x, u), (0.0, 1.0), x0, method="DOP853",
+                        rtol=1e-11, atol=1e-12 * NOMINAL, t_eval=np.linspace(0.1, 1.0, 10))
+    assert sol.success
+    return sol.y.T
+
+
+def test_cs_converges_with_fourth_order_as_the_internal_step_halves(make_instance, reference):
+    steps = [0.004, 0.002, 0.001]
+    errors = [np.max(np.abs(run_cs(make_instance, h, 0.1, 1.0) - reference) / NOMINAL) for h in steps]
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all((orders > 3.7) & (orders < 4.3)), (errors, orders)
+
+
+def test_cs_with_the_default_step_agrees_with_me_reference(make_instance, reference):
+    x = run_cs(make_instance, 1e-3, 0.1, 1.0)
+    # Error relative to each signal's amplitude. Measured: rigid states <= 3e-10,
+    # eta1 modes ~1.3e-8, eta2_dot 1.2e-6 (the 50 rad/s mode, omega2 h = 0.05).
+    rel = amplitude_error(x, reference)
+    rigid = [STATES.index(s) for s in ("V", "h", "gamma", "theta", "Q")]
+    assert np.all(rel[rigid] < 1e-9), rel
+    assert np.all(rel < 5e-6), rel
+
+
+def test_communication_step_that_is_no_multiple_of_the_internal_step_is_integrated(make_instance, reference):
+    # 2.5 ms over a 1 ms internal step: two full sub-steps and a partial one of 0.5 ms.
+    x = run_cs(make_instance, 0.001, 0.0025, 1.0)[39::40]
+    assert np.all(amplitude_error(x, reference) < 5e-6)
+    # a communication step shorter than the internal step: one partial sub-step each
+    x = run_cs(make_instance, 0.008, 0.0005, 1.0)[199::200]
+    assert np.all(amplitude_error(x, reference) < 5e-6)
+
+
+def test_equal_sub_steps_give_the_same_result_whatever_the_communication_step(make_instance):
+    a = run_cs(make_instance, 0.01, 0.1, 1.0)[-1]
+    b = run_cs(make_instance, 0.01, 0.01, 1.0)[-1]
+    np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
+
+
+def test_fmpy_simulates_cs_and_me_and_they_agree(plant_fmu):
+    cs = simulate_fmu(str(plant_fmu), fmi_type="CoSimulation", stop_time=2.0, output_interval=0.01,
+                      start_values=START)
+    me = simulate_fmu(str(plant_fmu), fmi_type="ModelExchange", stop_time=2.0, output_interval=0.01,
+                      start_values=START, relative_tolerance=1e-10)
+    assert cs["time"][-1] == pytest.approx(2.0) and me["time"][-1] == pytest.approx(2.0)
+    for name in STATES:
+        scale = BY_NAME[name].nominal
+        assert np.max(np.abs(cs[name] - me[name])) / scale < 1e-6, name
+
+
+def test_rollback_gives_the_identical_trajectory(make_instance):
+    inst = make_instance("cs")
+    fmu = inst.fmu
+    for k in range(100):
+        fmu.doStep(k * 1e-3, 1e-3)
+    state = fmu.getFMUstate()
+    first = []
+    for k in range(100, 200):
+        inst.set(Phi=0.3, delta_e=0.2)
+        fmu.doStep(k * 1e-3, 1e-3)
+        first.append(inst.get(*STATES))
+    fmu.setFMUstate(state)
+    again = []
+    for k in range(100, 200):
+        inst.set(Phi=0.3, delta_e=0.2)
+        fmu.doStep(k * 1e-3, 1e-3)
+        again.append(inst.get(*STATES))
+    assert first == again
+    fmu.freeFMUstate(state)
+
+
+def test_serialized_state_round_trips(make_instance):
+    inst = make_instance("cs")
+    fmu = inst.fmu
+    for k in range(50):
+        fmu.doStep(k * 1e-3, 1e-3)
+    blob = fmu.serializeFMUstate(fmu.getFMUstate())
+    expected = []
+    for k in range(50, 80):
+        fmu.doStep(k * 1e-3, 1e-3)
+        expected.append(inst.get(*STATES))
+    other = make_instance("cs", name="restored")
+    other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(blob))
+    got = []
+    for k in range(50, 80):
+        other.fmu.doStep(k * 1e-3, 1e-3)
+        got.append(other.get(*STATES))
+    assert got == expected
+
+
+def test_two_instances_with_different_parameters_are_independent(make_instance):
+    a = make_instance("cs", name="a")
+    b = make_instance("cs", name="b", m=330.0)
+    c = make_instance("cs", name="c")
+    for k in range(500):
+        for inst in (a, b, c):
+            inst.fmu.doStep(k * 1e-3, 1e-3)
+    va, vb, vc = a.get("V")[0], b.get("V")[0], c.get("V")[0]
+    assert va == vc
+    assert vb != va
+    assert a.get("m") == [300.0] and b.get("m") == [330.0]
+
+
+def test_me_reports_states_derivatives_and_nominals(make_instance):
+    import ctypes
+
+    inst = make_instance("me")
+    fmu = inst.fmu
+    fmu.newDiscreteStates()
+    fmu.enterContinuousTimeMode()
+    x = (ctypes.c_double * 9)()
+    nominal = (ctypes.c_double * 9)()
+    dx = (ctypes.c_double * 9)()
+    fmu.getContinuousStates(x, 9)
+    fmu.getNominalsOfContinuousStates(nominal, 9)
+    fmu.getDerivatives(dx, 9)
+    assert list(x) == inst.get(*STATES)
+    assert list(nominal) == [BY_NAME[s].nominal for s in STATES]
+    assert max(abs(v) for v in dx) < 1e-9  # the default start is the trim point
+    assert list(dx) == pytest.approx(inst.get(*[f"der({s})" for s in STATES]), abs=1e-15)

@@ -1,0 +1,114 @@
+"""The plant FMU's interface: validation, the variable table, ModelStructure, sources."""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.validation import validate_fmu
+
+from plant_fmu import codegen
+from plant_fmu.build import build
+from plant_fmu.trim import PlantModel, trim
+from plant_fmu.variables import INPUTS, STATES, VARIABLES
+
+
+def test_fmpy_validate_reports_no_problem(plant_fmu):
+    assert validate_fmu(str(plant_fmu)) == []
+    out = subprocess.run([sys.executable, "-m", "fmpy.cli", "validate", str(plant_fmu)],
+                         capture_output=True, text=True)
+    assert "No problems found" in out.stdout, out.stdout + out.stderr
+
+
+def test_every_variable_of_the_table_is_declared_with_unit_start_and_description(plant_md):
+    declared = {v.name: v for v in plant_md.modelVariables}
+    assert list(declared) == [v.name for v in VARIABLES]
+    for v in VARIABLES:
+        d = declared[v.name]
+        assert (d.causality, d.variability, d.unit, d.description) == (v.causality, v.variability, v.unit,
+                                                                         v.description)
+        if v.initial != "calculated":
+            assert float(d.start) == pytest.approx(v.start if not v.trimmed else float(d.start))
+        if v.unit in ("rad", "rad/s", "rad/s2"):
+            assert d.displayUnit.startswith("deg"), v.name
+
+
+def test_every_coefficient_initial_state_limit_and_solver_step_is_a_parameter(plant_md):
+    params = {v.name for v in plant_md.modelVariables if v.causality == "parameter"}
+    for name in ["m", "Iyy", "CL_a", "beta8", "psi2", "N2_de", "Phi_min", "Phi_max", "delta_e_min",
+                 "delta_e_max", "solver_step"] + [f"{s}_init" for s in STATES]:
+        assert name in params
+
+
+def test_model_structure_lists_outputs_derivatives_and_initial_unknowns(plant_md):
+    ms = plant_md
+    outputs = [u.variable.name for u in ms.outputs]
+    assert outputs == [v.name for v in VARIABLES if v.causality == "output"]
+    assert [u.variable.name for u in ms.derivatives] == [f"der({s})" for s in STATES]
+    initial = {u.variable.name for u in ms.initialUnknowns}
+    assert initial == {v.name for v in VARIABLES if v.initial == "calculated"}
+    for u in ms.derivatives:
+        assert u.variable.derivative.name == u.variable.name[4:-1]
+
+
+def _numeric_dependencies(plant_fmu) -> dict[str, set[str]]:
+    """Which states and inputs each derivative depends on, from finite differences at trim."""
+    point = trim(plant_fmu)
+    x0, u0 = point.x, point.u
+    x0[2] = 0.01  # off level flight, so that no partial derivative vanishes by symmetry
+    deps = {f"der({s})": set() for s in STATES}
+    with PlantModel(plant_fmu) as plant:
+        base = plant.derivatives(x0, u0)
+        for j, s in enumerate(STATES + INPUTS):
+            x, u = x0.copy(), u0.copy()
+            if j < len(STATES):
+                x[j] += 1e-4 * max(1.0, abs(x[j]))
+            else:
+                u[j - len(STATES)] += 1e-4
+            changed = plant.derivatives(x, u) != base
+            for i in np.flatnonzero(changed):
+                deps[f"der({STATES[i]})"].add(s)
+    return deps
+
+
+def test_declared_derivative_dependencies_agree_with_the_model(plant_fmu, plant_md):
+    numeric = _numeric_dependencies(plant_fmu)
+    for u in plant_md.derivatives:
+        declared = {d.name for d in u.dependencies}
+        assert declared == numeric[u.variable.name], u.variable.name
+
+
+def test_fmu_ships_all_c_sources_and_headers(plant_fmu, plant_md):
+    names = set(zipfile.ZipFile(plant_fmu).namelist())
+    for f in codegen.GENERIC_SOURCES + codegen.MODEL_SOURCES + codegen.HEADERS:
+        assert f"sources/{f}" in names
+    assert "sources/fmi2Functions.h" in names
+    listed = plant_md.buildConfigurations[0].sourceFileSets[0].sourceFiles
+    assert sorted(listed) == sorted(codegen.GENERIC_SOURCES + codegen.MODEL_SOURCES)
+
+
+def test_the_build_is_reproducible(plant_fmu, tmp_path):
+    again = build(tmp_path)
+    assert hashlib.sha256(again.read_bytes()).hexdigest() == hashlib.sha256(plant_fmu.read_bytes()).hexdigest()
+
+
+def test_fmpy_compile_rebuilds_the_binary_from_the_shipped_sources(plant_fmu, tmp_path):
+    source_only = tmp_path / "HfvPlant.fmu"
+    with zipfile.ZipFile(plant_fmu) as src, zipfile.ZipFile(source_only, "w") as dst:
+        for item in src.infolist():
+            if not item.filename.startswith("binaries/"):
+                dst.writestr(item, src.read(item))
+    proc = subprocess.run([sys.executable, "-m", "fmpy.cli", "compile", str(source_only)],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "binaries/linux64/HfvPlant.so" in zipfile.ZipFile(source_only).namelist()
+    start = {"Q_init": 0.002}
+    ours = simulate_fmu(str(plant_fmu), stop_time=2.0, output_interval=0.01, start_values=start)
+    rebuilt = simulate_fmu(str(source_only), stop_time=2.0, output_interval=0.01, start_values=start)
+    for name in STATES:
+        np.testing.assert_allclose(rebuilt[name], ours[name], rtol=1e-9, atol=1e-12)
