@@ -1,0 +1,43 @@
+"""The plant's C sources under AddressSanitizer and UndefinedBehaviorSanitizer."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from plant_fmu.build import CFLAGS, write_sources
+from plant_fmu.variables import VARIABLES, with_starts
+
+DRIVER = Path(__file__).parent / "c" / "plant_driver.c"
+SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g"]
+
+
+@pytest.fixture(scope="module")
+def driver(tmp_path_factory, plant_md) -> Path:
+    """The driver linked with the same sources (and trimmed start values) as the built FMU."""
+    work = tmp_path_factory.mktemp("asan")
+    start = {v.name: float(v.start) for v in plant_md.modelVariables if v.start is not None}
+    table = with_starts({v.name: start[v.name] for v in VARIABLES if v.trimmed})
+    sources = write_sources(work / "sources", table)
+    exe = work / "plant_driver"
+    flags = [f for f in CFLAGS if f not in ("-fPIC", "-fvisibility=hidden")]
+    cmd = ["gcc", *flags, *SANITIZE, "-I", str(work / "sources"), "-o", str(exe), str(DRIVER),
+           *map(str, sources), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return exe
+
+
+def test_cs_and_me_sequences_run_clean_under_asan_and_ubsan(driver):
+    env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1",
+               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
+    proc = subprocess.run([str(driver)], capture_output=True, text=True, env=env, timeout=300)
+    report = proc.stderr
+    assert "AddressSanitizer" not in report and "runtime error" not in report, report[-4000:]
+    assert "LeakSanitizer" not in report, report[-4000:]
+    assert proc.returncode == 0, proc.stdout[-2000:] + report[-2000:]
+    assert "0 failures" in proc.stdout
+    assert "left its envelope" in proc.stdout  # the discard was logged through the callback
