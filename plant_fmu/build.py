@@ -102,6 +102,19 @@ def _package(variables: tuple[Variable, ...], fmu: Path, work: Path) -> None:
     _zip(fmu, files)
 
 
+def shipped_sources(fmu: Path | str, dest: Path) -> list[Path]:
+    """Extract the sources/ of a built FMU into dest; returns the C files it lists."""
+    from fmpy import read_model_description
+
+    dest.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(fmu) as z:
+        for name in z.namelist():
+            if name.startswith("sources/") and not name.endswith("/"):
+                (dest / Path(name).name).write_bytes(z.read(name))
+    files = read_model_description(str(fmu)).buildConfigurations[0].sourceFileSets[0].sourceFiles
+    return [dest / f for f in files]
+
+
 def inputs_digest() -> str:
     """Hash of everything the FMU is built from, to tell whether a built FMU is current."""
     h = hashlib.sha256()

@@ -8,20 +8,17 @@ from pathlib import Path
 
 import pytest
 
-from plant_fmu.build import CFLAGS, write_sources
-from plant_fmu.variables import VARIABLES, with_starts
+from plant_fmu.build import CFLAGS, shipped_sources
 
 DRIVER = Path(__file__).parent / "c" / "plant_driver.c"
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g"]
 
 
 @pytest.fixture(scope="module")
-def driver(tmp_path_factory, plant_md) -> Path:
-    """The driver linked with the same sources (and trimmed start values) as the built FMU."""
+def driver(tmp_path_factory, plant_fmu) -> Path:
+    """The driver linked with the sources shipped in the built FMU."""
     work = tmp_path_factory.mktemp("asan")
-    start = {v.name: float(v.start) for v in plant_md.modelVariables if v.start is not None}
-    table = with_starts({v.name: start[v.name] for v in VARIABLES if v.trimmed})
-    sources = write_sources(work / "sources", table)
+    sources = shipped_sources(plant_fmu, work / "sources")
     exe = work / "plant_driver"
     flags = [f for f in CFLAGS if f not in ("-fPIC", "-fvisibility=hidden")]
     cmd = ["gcc", *flags, *SANITIZE, "-I", str(work / "sources"), "-o", str(exe), str(DRIVER),
