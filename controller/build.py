@@ -1,0 +1,117 @@
+"""Build the controller-side Python FMUs (reference generator, controllers) with pythonfmu.
+
+Each FMU carries a copy of the laws under a package name derived from their
+content (`hfv_laws_<hash>`): FMUs built from the same laws share it harmlessly
+in one process, and neither collides with an installed `controller` package.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).parent
+FMU_SCRIPTS = HERE / "fmus"
+LAW_MODULES = ("__init__.py", "contract.py", "reference.py", "lqr.py")
+IMPORT_LINE = "from controller import "
+
+
+class ControllerBuildError(RuntimeError):
+    """A controller FMU could not be built."""
+
+
+def laws_digest() -> str:
+    """Hash of the law modules and FMU scripts: names the bundled package and stamps builds."""
+    h = hashlib.sha256()
+    for path in [*(HERE / m for m in LAW_MODULES), *sorted(FMU_SCRIPTS.glob("*.py"))]:
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def laws_package() -> str:
+    return f"hfv_laws_{laws_digest()[:12]}"
+
+
+def _build(script_name: str, out: Path, extra_files: dict[str, str] | None = None) -> Path:
+    from pythonfmu.builder import FmuBuilder
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    package = laws_package()
+    with tempfile.TemporaryDirectory(prefix="hfv-ctrl-") as tmp:
+        stage = Path(tmp)
+        pkg = stage / package
+        pkg.mkdir()
+        for m in LAW_MODULES:
+            shutil.copy2(HERE / m, pkg / m)
+        source = (FMU_SCRIPTS / script_name).read_text()
+        if IMPORT_LINE not in source:
+            raise ControllerBuildError(f"{script_name}: no '{IMPORT_LINE}...' line to bind the laws")
+        script = stage / "script" / script_name
+        script.parent.mkdir()
+        script.write_text(source.replace(IMPORT_LINE, f"from {package} import "))
+        files = [pkg]
+        for name, text in (extra_files or {}).items():
+            (stage / name).write_text(text)
+            files.append(stage / name)
+        tmp_out = stage / "out"
+        tmp_out.mkdir()
+        import sys
+        sys.path.insert(0, str(stage))  # the builder imports the script, which imports the laws
+        try:
+            built = FmuBuilder.build_FMU(script, dest=tmp_out, project_files=files)
+        except Exception as exc:
+            raise ControllerBuildError(f"building {out.name} from {script_name}: {exc}") from exc
+        finally:
+            sys.path.remove(str(stage))
+            for name in [m for m in sys.modules if m == package or m.startswith(package + ".")]:
+                del sys.modules[name]
+        partial = out.with_suffix(".fmu.part")
+        shutil.copyfile(built, partial)
+        os.replace(partial, out)
+    return out
+
+
+def _stamped(out: Path, key: str, make) -> Path:
+    stamp = out.parent / f".{out.stem}.digest"
+    if out.exists() and stamp.exists() and stamp.read_text() == key:
+        return out
+    make()
+    stamp.write_text(key)
+    return out
+
+
+def build_reference(out_dir: Path | str) -> Path:
+    """HfvReference.fmu in out_dir (rebuilt only when the laws changed)."""
+    out = Path(out_dir) / "HfvReference.fmu"
+    return _stamped(out, laws_digest(), lambda: _build("hfv_reference_fmu.py", out))
+
+
+def lqr_design(plant_fmu: Path | str) -> dict:
+    """Trim, linearize and design the LQR gains from the plant FMU: the parameters the FMU bakes in."""
+    from plant_fmu.trim import linearize, trim
+    from plant_fmu.variables import STATES
+
+    from .lqr import design
+
+    point = trim(plant_fmu)
+    a, b = linearize(plant_fmu, point)
+    gains = design(a, b, STATES)
+    return {"gains": gains, "Phi_trim": point.Phi, "delta_e_trim": point.delta_e,
+            "theta_trim": point.alpha, "V_trim": point.V, "h_trim": point.h}
+
+
+def build_lqr(out_dir: Path | str, plant_fmu: Path | str) -> Path:
+    """LqrController.fmu in out_dir, its gains designed on plant_fmu's linearization at trim."""
+    out = Path(out_dir) / "LqrController.fmu"
+    plant_digest = hashlib.sha256(Path(plant_fmu).read_bytes()).hexdigest()
+
+    def make():
+        design = lqr_design(plant_fmu)
+        _build("hfv_lqr_fmu.py", out, {"lqr_design.json": json.dumps(design, indent=1, sort_keys=True)})
+
+    return _stamped(out, laws_digest() + plant_digest, make)

@@ -1,0 +1,94 @@
+"""The reference generator: step commands through a second-order prefilter per channel.
+
+    x_ref'' + 2 zeta_f omega_f x_ref' + omega_f^2 x_ref = omega_f^2 x_cmd
+
+(`scenarios.md`). The filter is advanced with its exact zero-order-hold
+discretization, so the reference does not depend on the frame; a command step
+inside a frame splits the frame at the step time. Plain Python floats: no FMI here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+def expm3(m: list[list[float]]) -> list[list[float]]:
+    """Matrix exponential of a 3x3 matrix (scaling and squaring with a Taylor series)."""
+    norm = max(sum(abs(v) for v in row) for row in m)
+    s = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0 else 0
+    a = [[v / 2.0**s for v in row] for row in m]
+    result = [[1.0 if i == j else 0.0 for j in range(3)] for i in range(3)]
+    term = [row[:] for row in result]
+    for k in range(1, 20):
+        term = [[sum(term[i][n] * a[n][j] for n in range(3)) / k for j in range(3)] for i in range(3)]
+        result = [[result[i][j] + term[i][j] for j in range(3)] for i in range(3)]
+    for _ in range(s):
+        result = [[sum(result[i][n] * result[n][j] for n in range(3)) for j in range(3)] for i in range(3)]
+    return result
+
+
+@dataclass
+class Prefilter:
+    """One channel: command schedule (time, value) steps from an initial value, and the filter state."""
+
+    initial: float
+    steps: list[tuple[float, float]] = field(default_factory=list)
+    zeta: float = 0.95
+    omega: float = 0.03
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.zeta) and self.zeta > 0):
+            raise ValueError(f"prefilter damping zeta_f must be positive, got {self.zeta}")
+        if not (math.isfinite(self.omega) and self.omega > 0):
+            raise ValueError(f"prefilter bandwidth omega_f must be positive, got {self.omega}")
+        if not math.isfinite(self.initial):
+            raise ValueError(f"prefilter initial value must be finite, got {self.initial}")
+        for t, v in self.steps:
+            if not (math.isfinite(t) and math.isfinite(v)):
+                raise ValueError(f"command step ({t}, {v}) is not finite")
+        self.steps = sorted(self.steps)
+        self.x = self.initial
+        self.dx = 0.0
+        self._discrete: dict[float, tuple[float, float, float, float, float, float]] = {}
+
+    def command(self, t: float) -> float:
+        """The command in force at time t (a step at t is already in force)."""
+        value = self.initial
+        for ts, v in self.steps:
+            if ts <= t:
+                value = v
+            else:
+                break
+        return value
+
+    def _zoh(self, dt: float) -> tuple[float, float, float, float, float, float]:
+        cached = self._discrete.get(dt)
+        if cached is None:
+            w2, c = self.omega**2, 2.0 * self.zeta * self.omega
+            e = expm3([[0.0, dt, 0.0], [-w2 * dt, -c * dt, w2 * dt], [0.0, 0.0, 0.0]])
+            cached = (e[0][0], e[0][1], e[0][2], e[1][0], e[1][1], e[1][2])
+            if len(self._discrete) < 64:
+                self._discrete[dt] = cached
+        return cached
+
+    def advance(self, t: float, dt: float) -> None:
+        """Advance the filter state from t to t + dt, the command held between its step times."""
+        end = t + dt
+        while t < end:
+            nxt = min([ts for ts, _ in self.steps if t < ts < end] or [end])
+            cmd = self.command(t)
+            a00, a01, b0, a10, a11, b1 = self._zoh(nxt - t)
+            self.x, self.dx = a00 * self.x + a01 * self.dx + b0 * cmd, a10 * self.x + a11 * self.dx + b1 * cmd
+            t = nxt
+
+    def outputs(self, t: float) -> tuple[float, float, float]:
+        """(x_ref, x_ref', x_ref'') at time t from the present state."""
+        ddx = self.omega**2 * (self.command(t) - self.x) - 2.0 * self.zeta * self.omega * self.dx
+        return self.x, self.dx, ddx
+
+    def state(self) -> list[float]:
+        return [self.x, self.dx]
+
+    def set_state(self, state: list[float]) -> None:
+        self.x, self.dx = float(state[0]), float(state[1])

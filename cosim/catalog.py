@@ -1,0 +1,58 @@
+"""The project's own FMUs by name: what `builtin:NAME` and `--controller NAME` mean.
+
+Each is built on first use into the build directory (and rebuilt when its
+sources change); anything else is given as a path to an .fmu file.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .master import ConfigError
+
+DEFAULT_BUILD_DIR = Path("build/fmus")
+CONTROLLERS = {
+    "lqr": "LQR tracking controller with integral action, gains from the plant's linearization at trim",
+}
+DEFAULT_CONTROLLER = "lqr"
+
+
+def plant(build_dir: Path | str = DEFAULT_BUILD_DIR) -> Path:
+    from plant_fmu.build import ensure_built
+
+    return ensure_built(build_dir)
+
+
+def reference(build_dir: Path | str = DEFAULT_BUILD_DIR) -> Path:
+    from controller.build import build_reference
+
+    return build_reference(build_dir)
+
+
+def controller(name_or_file: str, build_dir: Path | str = DEFAULT_BUILD_DIR) -> Path:
+    """A controller FMU: one of CONTROLLERS by name, or a path to an .fmu."""
+    if name_or_file.endswith(".fmu") or "/" in name_or_file:
+        path = Path(name_or_file)
+        if not path.is_file():
+            raise ConfigError(f"controller FMU not found: {path}")
+        return path
+    if name_or_file == "lqr":
+        from controller.build import build_lqr
+
+        return build_lqr(build_dir, plant(build_dir))
+    raise ConfigError(f"no controller '{name_or_file}' (known: {', '.join(CONTROLLERS)}, or a path to an .fmu)")
+
+
+def resolver(controller_name: str, build_dir: Path | str = DEFAULT_BUILD_DIR):
+    """The resolve function for `scenario.to_system`: builtin names to built FMU files."""
+
+    def resolve(fmu_name: str, builtin: str) -> Path:
+        if builtin == "plant":
+            return plant(build_dir)
+        if builtin == "reference":
+            return reference(build_dir)
+        if builtin == "controller":
+            return controller(controller_name, build_dir)
+        raise ConfigError(f"FMU '{fmu_name}': no builtin FMU '{builtin}' (known: plant, reference, controller)")
+
+    return resolve

@@ -1,0 +1,468 @@
+"""The co-simulation master: FMI 2.0 co-simulation FMUs coupled by variable name at a fixed step.
+
+It knows nothing about the vehicle. A `System` names the FMUs, their parameters,
+the connections (`"src.output" -> "dst.input"`), the Gauss-Seidel order and the
+contracts some components must fulfil; `Master` checks all of it against the
+model descriptions before anything is instantiated, then runs.
+
+Lifecycle calls go through FMPy's `FMU2Slave`. The macro-step loop calls the
+FMUs' fmi2GetReal/fmi2SetReal/fmi2DoStep directly with preallocated buffers:
+each connection group is read straight into the destination's input buffer,
+so a macro step costs the FMI calls and little else.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import shutil
+import time
+from ctypes import c_double, c_int, c_size_t, c_void_p
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .fmi2_ctypes import STATUS, LastSuccessfulTime, LogCapture, Terminated, binary_path
+
+SCHEMES = ("gauss-seidel", "jacobi")
+
+
+class ConfigError(ValueError):
+    """The system, a scenario or an FMU does not fit: names the file, FMU and variable at fault."""
+
+
+@dataclass
+class Component:
+    """One FMU of the system, by instance name."""
+
+    name: str
+    fmu: Path
+    parameters: dict[str, float | int | bool] = field(default_factory=dict)
+
+
+@dataclass
+class Contract:
+    """Variables a component must have: inputs it reads and outputs it writes."""
+
+    inputs: tuple[str, ...] = ()
+    outputs: tuple[str, ...] = ()
+
+
+@dataclass
+class System:
+    """What to couple: components, connections (src 'fmu.var', dst 'fmu.var'), order, contracts, records."""
+
+    components: list[Component]
+    connections: list[tuple[str, str]]
+    order: list[str] | None = None
+    contracts: dict[str, Contract] = field(default_factory=dict)
+    record: list[str] = field(default_factory=list)
+    optional_record: list[str] = field(default_factory=list)
+    source: str = "system"  # the file it came from, for error messages
+
+
+@dataclass
+class RunResult:
+    """What a run leaves: the recorded series and how it ended."""
+
+    names: list[str]
+    time: np.ndarray
+    values: np.ndarray  # rows x len(names)
+    status: str  # ok | discard | error | interrupted
+    reason: str
+    steps: int
+    start_time: float
+    end_time: float  # the last communication point every FMU reached
+    stop_time: float
+    step: float
+    scheme: str
+    wall_time: float
+    log: list[str] = field(default_factory=list)
+
+    def series(self, name: str) -> np.ndarray:
+        """One recorded variable ('fmu.var') as an array over `time`."""
+        return self.values[:, self.names.index(name)]
+
+
+def _split(ref: str, where: str) -> tuple[str, str]:
+    comp, dot, var = ref.partition(".")
+    if not dot or not comp or not var:
+        raise ConfigError(f"{where}: '{ref}' is not of the form 'fmu.variable'")
+    return comp, var
+
+
+_TYPES = {"Real": float, "Integer": int, "Boolean": bool}
+
+
+class _Loaded:
+    """An FMU's model description and, once instantiated, its slave and raw functions."""
+
+    def __init__(self, comp: Component, source: str):
+        from fmpy import read_model_description
+
+        self.name = comp.name
+        self.path = Path(comp.fmu)
+        self.parameters = comp.parameters
+        where = f"{source}: FMU '{comp.name}'"
+        if not self.path.is_file():
+            raise ConfigError(f"{where}: file not found: {self.path}")
+        try:
+            self.md = read_model_description(str(self.path), validate=False)
+        except Exception as exc:  # FMPy raises many kinds for a broken archive
+            raise ConfigError(f"{where}: cannot read {self.path.name}: {exc}") from None
+        if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
+            raise ConfigError(f"{where}: {self.path.name} is not an FMI 2.0 co-simulation FMU "
+                              f"(fmiVersion {self.md.fmiVersion})")
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.slave = None
+        self.unzip_dir: str | None = None
+        self.log = LogCapture()
+
+    def var(self, name: str, where: str, causality: tuple[str, ...], role: str):
+        v = self.vars.get(name)
+        if v is None:
+            raise ConfigError(f"{where}: FMU '{self.name}' ({self.path.name}) has no variable '{name}' "
+                              f"(expected {role})")
+        if v.causality not in causality:
+            raise ConfigError(f"{where}: '{self.name}.{name}' is {v.causality}, expected {role}")
+        return v
+
+    def instantiate(self, start: float, stop: float) -> None:
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Slave
+
+        self.unzip_dir = extract(str(self.path))
+        ident = self.md.coSimulation.modelIdentifier
+        if not binary_path(self.unzip_dir, ident).exists():
+            raise ConfigError(f"FMU '{self.name}' ({self.path.name}) has no linux64 binary")
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident,
+                               instanceName=self.name)
+        # Log what the FMU reports about warnings and failures, not its debug chatter.
+        status_categories = [c.name for c in self.md.logCategories if c.name.startswith("logStatus")]
+        self.slave.instantiate(callbacks=self.log.callbacks, loggingOn=bool(status_categories))
+        if status_categories:
+            self.slave.setDebugLogging(True, status_categories)
+        self.slave.setupExperiment(startTime=start, stopTime=stop)
+        self.handle = self.slave.component
+        lib = ctypes.CDLL(str(binary_path(self.unzip_dir, ident)))  # same library, our own signatures
+        self.get_real = lib.fmi2GetReal
+        self.set_real = lib.fmi2SetReal
+        self.do_step = lib.fmi2DoStep
+        for fn in (self.get_real, self.set_real):
+            fn.argtypes, fn.restype = [c_void_p, c_void_p, c_size_t, c_void_p], c_int
+        self.do_step.argtypes, self.do_step.restype = [c_void_p, c_double, c_double, c_int], c_int
+        self.get_real_status = lib.fmi2GetRealStatus
+        self.get_real_status.argtypes, self.get_real_status.restype = [c_void_p, c_int, ctypes.POINTER(c_double)], c_int
+        self.get_bool_status = lib.fmi2GetBooleanStatus
+        self.get_bool_status.argtypes, self.get_bool_status.restype = [c_void_p, c_int, ctypes.POINTER(c_int)], c_int
+
+    def message(self) -> str:
+        """The FMU's last logged warning or failure, or ''."""
+        return self.log.last(1)
+
+    def close(self) -> None:
+        from fmpy.fmi1 import FMICallException
+
+        if self.slave is not None:
+            try:
+                self.slave.terminate()
+            except FMICallException:
+                pass  # an FMU in the error or terminated state: freeing it is all that is left
+            except OSError:
+                pass
+            try:
+                self.slave.freeInstance()
+            except Exception:
+                pass
+            self.slave = None
+        if self.unzip_dir:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            self.unzip_dir = None
+
+
+class Master:
+    """Checks a System against its FMUs, then runs it at a fixed communication step."""
+
+    def __init__(self, system: System):
+        self.system = system
+        src = system.source
+        names = [c.name for c in system.components]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ConfigError(f"{src}: FMU name '{dup[0]}' is used twice")
+        self.fmus = {c.name: _Loaded(c, src) for c in system.components}
+        self.order = list(system.order or names)
+        if sorted(self.order) != sorted(names):
+            raise ConfigError(f"{src}: order {self.order} must list every FMU once: {names}")
+        self._check_parameters()
+        self.connections = self._check_connections()
+        self._check_contracts()
+        self.record = self._check_record()
+
+    def _fmu(self, name: str, where: str) -> _Loaded:
+        if name not in self.fmus:
+            raise ConfigError(f"{where}: no FMU named '{name}' (the system has {', '.join(self.fmus)})")
+        return self.fmus[name]
+
+    def _check_parameters(self) -> None:
+        for f in self.fmus.values():
+            where = f"{self.system.source}: parameters of '{f.name}'"
+            for name, value in f.parameters.items():
+                v = f.var(name, where, ("parameter", "input"), "a parameter or input")
+                if v.variability == "constant":
+                    raise ConfigError(f"{where}: '{f.name}.{name}' is a constant and cannot be set")
+                kind = _TYPES.get(v.type)
+                if kind is None:
+                    raise ConfigError(f"{where}: '{f.name}.{name}' has type {v.type}, which cannot be set here")
+                if kind is bool:
+                    ok = isinstance(value, bool)
+                elif kind is int:
+                    ok = isinstance(value, int) and not isinstance(value, bool)
+                else:
+                    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                if not ok:
+                    raise ConfigError(f"{where}: '{f.name}.{name}' = {value!r}, expected a finite {v.type}")
+
+    def _check_connections(self) -> list[tuple[str, str, str, str]]:
+        out = []
+        seen: dict[tuple[str, str], str] = {}
+        for src_ref, dst_ref in self.system.connections:
+            where = f"{self.system.source}: connection {src_ref} -> {dst_ref}"
+            sc, sv = _split(src_ref, where)
+            dc, dv = _split(dst_ref, where)
+            s = self._fmu(sc, where).var(sv, where, ("output",), "an output")
+            d = self._fmu(dc, where).var(dv, where, ("input",), "an input")
+            if s.type != d.type:
+                raise ConfigError(f"{where}: types differ ({s.type} -> {d.type})")
+            if s.type != "Real":
+                raise ConfigError(f"{where}: only Real connections are supported, this one is {s.type}")
+            if (dc, dv) in seen:
+                raise ConfigError(f"{where}: {dst_ref} is already driven by {seen[(dc, dv)]}")
+            if sc == dc:
+                raise ConfigError(f"{where}: an FMU cannot feed itself")
+            seen[(dc, dv)] = src_ref
+            out.append((sc, sv, dc, dv))
+        return out
+
+    def _check_contracts(self) -> None:
+        for name, contract in self.system.contracts.items():
+            where = f"{self.system.source}: contract of '{name}'"
+            f = self._fmu(name, where)
+            for role, wanted, causality in (("input", contract.inputs, ("input",)),
+                                            ("output", contract.outputs, ("output",))):
+                for var in wanted:
+                    v = f.vars.get(var)
+                    if v is None or v.causality not in causality:
+                        got = "missing" if v is None else f"a {v.causality}"
+                        raise ConfigError(
+                            f"FMU '{name}' ({f.path.name}): '{var}' is {got}; the contract of '{name}' "
+                            f"needs {role}s {', '.join(wanted)}")
+
+    def _check_record(self) -> list[tuple[str, str]]:
+        record = []
+        for ref in self.system.record:
+            where = f"{self.system.source}: record"
+            c, v = _split(ref, where)
+            var = self._fmu(c, where).var(v, where, ("output", "parameter", "calculatedParameter", "local", "input"),
+                                         "a variable")
+            if var.type != "Real":
+                raise ConfigError(f"{where}: '{ref}' is {var.type}; only Real variables are recorded")
+            record.append((c, v))
+        for ref in self.system.optional_record:
+            c, v = _split(ref, f"{self.system.source}: optional record")
+            f = self.fmus.get(c)
+            if f and v in f.vars and f.vars[v].type == "Real" and (c, v) not in record:
+                record.append((c, v))
+        return record
+
+    def run(self, stop_time: float, step: float, scheme: str = "gauss-seidel", start_time: float = 0.0,
+            record_every: int = 1, progress: Callable[[float, float], None] | None = None) -> RunResult:
+        """Initialize every FMU, step the system from start_time to stop_time and return what was recorded.
+
+        A Discard, an Error or Ctrl-C ends the run early; the result then holds
+        everything up to the last complete communication point, and why it ended.
+        """
+        if scheme not in SCHEMES:
+            raise ConfigError(f"scheme '{scheme}' is not one of {', '.join(SCHEMES)}")
+        if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
+            raise ConfigError(f"communication step must be positive and finite, got {step}")
+        if not (math.isfinite(stop_time) and math.isfinite(start_time)):
+            raise ConfigError(f"start and stop time must be finite, got {start_time}, {stop_time}")
+        span = stop_time - start_time
+        if span < step * (1 - 1e-9):
+            raise ConfigError(f"stop time {stop_time} is less than one step ({step}) after the start {start_time}")
+        if not (isinstance(record_every, int) and record_every >= 1):
+            raise ConfigError(f"record_every must be a positive integer, got {record_every}")
+        n_steps = int(math.floor(span / step + 1e-9))
+        last_step = span - n_steps * step
+        if last_step > 1e-9 * step:
+            n_steps += 1  # a shorter last step lands exactly on stop_time
+        else:
+            last_step = step
+        wall0 = time.perf_counter()
+        fmus = [self.fmus[n] for n in self.order]
+        try:
+            self._initialize(fmus, start_time, stop_time)
+            plan, rec_plan, n_cols = self._plan(fmus)
+            n_rows = n_steps // record_every + 2
+            values = np.zeros((n_rows, n_cols))
+            times = np.zeros(n_rows)
+            row = self._record(rec_plan, values, times, 0, start_time)
+            status, reason, done = "ok", "", 0
+            chunk = max(1, min(n_steps // 100, 5000))
+            try:
+                k = 0
+                while k < n_steps:
+                    k_end = min(n_steps, k + chunk)
+                    failure, k_failed = self._steps(plan, scheme, k, k_end, start_time, step, n_steps, last_step,
+                                                    rec_plan, record_every, values, times, row)
+                    done = k_failed if failure else k_end
+                    row = 1 + done // record_every
+                    if failure:
+                        status, reason = failure
+                        break
+                    if done == n_steps and done % record_every:
+                        row = self._record(rec_plan, values, times, row, stop_time)
+                    k = k_end
+                    if progress:
+                        progress(start_time + done * step, stop_time)
+            except KeyboardInterrupt:
+                status, reason = "interrupted", "interrupted by the user"
+                row = min(row, 1 + done // record_every)
+            end_time = stop_time if done == n_steps and status == "ok" else start_time + done * step
+        finally:
+            log = [f"{f.name}: {r}" for f in fmus for r in f.log.records if r.status >= 1]
+            for f in fmus:
+                f.close()
+        return RunResult(names=[f"{c}.{v}" for c, v in self.record], time=times[:row].copy(),
+                         values=values[:row].copy(), status=status, reason=reason, steps=done,
+                         start_time=start_time, end_time=end_time, stop_time=stop_time, step=step,
+                         scheme=scheme, wall_time=time.perf_counter() - wall0, log=log)
+
+    def _initialize(self, fmus: list[_Loaded], start: float, stop: float) -> None:
+        from fmpy.fmi1 import FMICallException
+
+        def call(f: _Loaded, what: str, fn, *args):
+            try:
+                return fn(*args)
+            except FMICallException as exc:
+                raise ConfigError(f"FMU '{f.name}' ({f.path.name}) refused {what}: {f.message() or exc}") from None
+
+        for f in fmus:
+            call(f, "instantiation", f.instantiate, start, stop)
+            for name, value in f.parameters.items():
+                v = f.vars[name]
+                setter = {"Real": f.slave.setReal, "Integer": f.slave.setInteger,
+                          "Boolean": f.slave.setBoolean}[v.type]
+                call(f, f"{name} = {value!r}", setter, [v.valueReference], [value])
+        for f in fmus:
+            call(f, "to enter initialization", f.slave.enterInitializationMode)
+        self._propagate(call)
+        for f in fmus:
+            call(f, "to exit initialization", f.slave.exitInitializationMode)
+        self._propagate(call)
+
+    def _propagate(self, call) -> None:
+        """Pass every connection once, in the Gauss-Seidel order of the destinations."""
+        rank = {n: i for i, n in enumerate(self.order)}
+        for sc, sv, dc, dv in sorted(self.connections, key=lambda c: rank[c[2]]):
+            s, d = self.fmus[sc], self.fmus[dc]
+            value = call(s, f"getReal of {sv}", s.slave.getReal, [s.vars[sv].valueReference])
+            call(d, f"{dv} = {value[0]!r}", d.slave.setReal, [d.vars[dv].valueReference], value)
+
+    def _plan(self, fmus: list[_Loaded]):
+        """Preallocated buffers and the list of raw calls that one macro step makes."""
+        self._keep = []  # buffers whose addresses the plan holds
+
+        def buf(values, dtype):
+            a = np.ascontiguousarray(values, dtype=dtype)
+            self._keep.append(a)
+            return a
+
+        plan = []
+        for f in fmus:
+            inputs = [c for c in self.connections if c[2] == f.name]
+            inputs.sort(key=lambda c: c[0])  # group by source: one getReal per source FMU
+            in_vr = buf([f.vars[c[3]].valueReference for c in inputs], np.uint32)
+            in_val = buf(np.zeros(len(inputs)), np.float64)
+            groups = []
+            i = 0
+            while i < len(inputs):
+                j = i
+                while j < len(inputs) and inputs[j][0] == inputs[i][0]:
+                    j += 1
+                src = self.fmus[inputs[i][0]]
+                src_vr = buf([src.vars[c[1]].valueReference for c in inputs[i:j]], np.uint32)
+                groups.append((src, src.get_real, src.handle, src_vr.ctypes.data, j - i,
+                               in_val.ctypes.data + 8 * i))
+                i = j
+            plan.append((f, groups, f.set_real, f.do_step, f.handle, in_vr.ctypes.data, len(inputs),
+                         in_val.ctypes.data))
+        rec_plan = []
+        col = 0
+        for f in fmus:
+            vrs = [f.vars[v].valueReference for c, v in self.record if c == f.name]
+            if vrs:
+                rec_plan.append((f, buf(vrs, np.uint32).ctypes.data, len(vrs), col))
+                col += len(vrs)
+        # Columns come out grouped by FMU in the order of `fmus`; put the names in that order too.
+        by_fmu = {f.name: [rv for rv in self.record if rv[0] == f.name] for f in fmus}
+        self.record = [rv for f in fmus for rv in by_fmu[f.name]]
+        return plan, rec_plan, col
+
+    def _record(self, rec_plan, values, times, row, t) -> int:
+        if row >= len(times):
+            return row
+        base = values.ctypes.data + 8 * row * values.shape[1]
+        for f, vr_addr, n, col in rec_plan:
+            s = f.get_real(f.handle, vr_addr, n, base + 8 * col)
+            if s > 1:
+                values[row, col:col + n] = math.nan
+        times[row] = t
+        return row + 1
+
+    def _steps(self, plan, scheme, k0, k1, t0, h, n_steps, last_step, rec_plan, every, values, times, row):
+        """Macro steps k0..k1-1; returns (None, k1) or ((status, reason), k) on the step k that failed."""
+        jacobi = scheme == "jacobi"
+        for k in range(k0, k1):
+            t = t0 + k * h
+            dt = h if k < n_steps - 1 else last_step
+            if jacobi:
+                for f, groups, set_real, do_step, handle, in_vr, n_in, in_val in plan:
+                    for src, get_real, src_h, vr, n, dst in groups:
+                        s = get_real(src_h, vr, n, dst)
+                        if s > 1:
+                            return self._failure(src, s, "fmi2GetReal", t), k
+            for f, groups, set_real, do_step, handle, in_vr, n_in, in_val in plan:
+                if not jacobi:
+                    for src, get_real, src_h, vr, n, dst in groups:
+                        s = get_real(src_h, vr, n, dst)
+                        if s > 1:
+                            return self._failure(src, s, "fmi2GetReal", t), k
+                if n_in:
+                    s = set_real(handle, in_vr, n_in, in_val)
+                    if s > 1:
+                        return self._failure(f, s, "fmi2SetReal", t), k
+                s = do_step(handle, t, dt, 1)
+                if s > 1:  # a Warning is in the FMU's log; the run goes on
+                    return self._failure(f, s, "fmi2DoStep", t, dt), k
+            if (k + 1) % every == 0:
+                row = self._record(rec_plan, values, times, row, t + dt)
+        return None, k1
+
+    def _failure(self, f: _Loaded, status: int, call: str, t: float, dt: float = 0.0) -> tuple[str, str]:
+        name = STATUS[status] if 0 <= status < len(STATUS) else str(status)
+        message = f.message() or f"{call} returned {name}"
+        if status == 2:
+            terminated = c_int(0)
+            last = c_double(math.nan)
+            f.get_bool_status(f.handle, Terminated, ctypes.byref(terminated))
+            f.get_real_status(f.handle, LastSuccessfulTime, ctypes.byref(last))
+            detail = f"last successful time {last.value:.6g}" if math.isfinite(last.value) else ""
+            if terminated.value:
+                detail = (detail + ", " if detail else "") + "terminated"
+            return "discard", (f"{f.name} discarded the step from t={t:.6g}: {message}"
+                               + (f" ({detail})" if detail else ""))
+        return "error", f"{f.name}: {call} at t={t:.6g} returned {name}: {message}"

@@ -1,0 +1,247 @@
+"""Scenario and system files (TOML): what to run, checked with errors that name the file and key.
+
+A scenario names a system file, the controller, the run length, the step, the
+scheme, the recording and per-FMU parameter overrides. The system file says
+which FMUs there are, how they connect, what the controller must offer, which
+signals are tracked and what the figures show. Neither is known to the master:
+`to_system` turns them into a `master.System`.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .master import SCHEMES, Component, ConfigError, Contract, System
+
+BUILTIN = "builtin:"
+
+
+@dataclass
+class Tracking:
+    """A tracked signal: error = signal - reference."""
+
+    name: str
+    signal: str
+    reference: str
+    unit: str = ""
+
+
+@dataclass
+class Command:
+    """A command with the value the plant applied after its limits."""
+
+    name: str
+    command: str
+    applied: str
+    unit: str = ""
+    display_scale: float = 1.0
+    display_unit: str = ""
+
+
+@dataclass
+class SystemFile:
+    path: Path
+    description: str
+    fmus: dict[str, str]
+    order: list[str]
+    connections: list[tuple[str, str]]
+    contracts: dict[str, Contract]
+    tracking: list[Tracking]
+    commands: list[Command]
+    record: list[str]
+    optional_record: list[str]
+    figures: list[dict]
+
+
+@dataclass
+class Scenario:
+    path: Path
+    name: str
+    description: str
+    system: SystemFile
+    controller: str
+    stop_time: float
+    step: float
+    scheme: str
+    record_every: int
+    start_time: float = 0.0
+    parameters: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+def _load_toml(path: Path) -> dict:
+    if not path.is_file():
+        raise ConfigError(f"{path}: file not found")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a text file") from None
+
+
+class _Reader:
+    """Typed access to one TOML table, every error naming the file and the key."""
+
+    def __init__(self, data: dict, path: Path, prefix: str = ""):
+        self.data, self.path, self.prefix = data, path, prefix
+        self.used: set[str] = set()
+
+    def _fail(self, key: str, what: str) -> ConfigError:
+        return ConfigError(f"{self.path}: '{self.prefix}{key}' {what}")
+
+    def get(self, key: str, kind: type | tuple, default: Any = ..., check: Callable[[Any], bool] | None = None,
+            expect: str = "") -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise self._fail(key, "is missing")
+            return default
+        value = self.data[key]
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        if kinds == (float,) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if isinstance(value, bool) and bool not in kinds or not isinstance(value, kinds):
+            raise self._fail(key, f"must be {expect or ' or '.join(k.__name__ for k in kinds)}, got {value!r}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise self._fail(key, f"must be finite, got {value!r}")
+        if check is not None and not check(value):
+            raise self._fail(key, f"must be {expect}, got {value!r}")
+        return value
+
+    def table(self, key: str, default: dict | None = None) -> "_Reader":
+        value = self.get(key, dict, {} if default is None else default, expect="a table")
+        return _Reader(value, self.path, f"{self.prefix}{key}.")
+
+    def strings(self, key: str, default: list | None = None) -> list[str]:
+        value = self.get(key, list, [] if default is None else default, expect="a list of strings")
+        if not all(isinstance(v, str) for v in value):
+            raise self._fail(key, f"must be a list of strings, got {value!r}")
+        return list(value)
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise self._fail(unknown[0], "is not a known key (a typo?)")
+
+
+def load_system(path: Path | str) -> SystemFile:
+    """Read and check a system file."""
+    path = Path(path)
+    r = _Reader(_load_toml(path), path)
+    description = r.get("description", str, "")
+    order = r.strings("order")
+    raw_conn = r.get("connections", list, expect="a list of [source, destination] pairs")
+    connections = []
+    for i, pair in enumerate(raw_conn):
+        if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(p, str) for p in pair)):
+            raise ConfigError(f"{path}: connections[{i}] must be [\"fmu.output\", \"fmu.input\"], got {pair!r}")
+        connections.append((pair[0], pair[1]))
+    record = r.strings("record")
+    optional_record = r.strings("optional_record")
+    ft = r.table("fmus")
+    fmus = {name: ft.get(name, str, expect="an FMU path or 'builtin:NAME'") for name in ft.data}
+    ft.finish()
+    if not fmus:
+        raise ConfigError(f"{path}: [fmus] lists no FMU")
+    contracts = {}
+    ct = r.table("contract")
+    for name in ct.data:
+        c = ct.table(name)
+        contracts[name] = Contract(tuple(c.strings("inputs")), tuple(c.strings("outputs")))
+        c.finish()
+    ct.finish()
+    tracking = []
+    tt = r.table("tracking")
+    for name in tt.data:
+        t = tt.table(name)
+        tracking.append(Tracking(name, t.get("signal", str), t.get("reference", str), t.get("unit", str, "")))
+        t.finish()
+    tt.finish()
+    commands = []
+    cmt = r.table("commands")
+    for name in cmt.data:
+        c = cmt.table(name)
+        commands.append(Command(name, c.get("command", str), c.get("applied", str), c.get("unit", str, ""),
+                                c.get("display_scale", float, 1.0), c.get("display_unit", str, "")))
+        c.finish()
+    cmt.finish()
+    figures = r.get("figures", list, [], expect="an array of tables")
+    if not all(isinstance(f, dict) for f in figures):
+        raise ConfigError(f"{path}: 'figures' must be an array of tables ([[figures]])")
+    r.finish()
+    return SystemFile(path, description, fmus, order, connections, contracts, tracking, commands,
+                      record, optional_record, figures)
+
+
+def scenario_dirs() -> list[Path]:
+    """Where scenario names are looked up: ./scenarios, then the project's own."""
+    return [Path.cwd() / "scenarios", Path(__file__).resolve().parent.parent / "scenarios"]
+
+
+def find_scenario(name_or_file: str) -> Path:
+    """A scenario file from a path or a name like 'nominal'."""
+    p = Path(name_or_file)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"{p}: scenario file not found")
+        return p
+    for d in scenario_dirs():
+        candidate = d / f"{name_or_file}.toml"
+        if candidate.is_file():
+            return candidate
+    known = sorted({f.stem for d in scenario_dirs() if d.is_dir() for f in d.glob("*.toml")
+                    if not f.stem.endswith("-system")})
+    raise ConfigError(f"no scenario '{name_or_file}' (known: {', '.join(known) or 'none'})")
+
+
+def load_scenario(name_or_file: str) -> Scenario:
+    """Read and check a scenario and the system file it names."""
+    path = find_scenario(name_or_file)
+    r = _Reader(_load_toml(path), path)
+    description = r.get("description", str, "")
+    system_ref = r.get("system", str)
+    system = load_system((path.parent / system_ref) if not Path(system_ref).is_absolute() else Path(system_ref))
+    controller = r.get("controller", str)
+    start = r.get("start_time", float, 0.0)
+    stop = r.get("stop_time", float, check=lambda v: v > start, expect=f"a number greater than start_time {start}")
+    step = r.get("step", float, 1e-3, check=lambda v: v > 0, expect="a positive number")
+    scheme = r.get("scheme", str, "gauss-seidel", check=lambda v: v in SCHEMES, expect=" or ".join(SCHEMES))
+    every = r.get("record_every", int, 1, check=lambda v: v >= 1, expect="a positive integer")
+    pt = r.table("parameters")
+    parameters = {}
+    for fmu in pt.data:
+        if fmu not in system.fmus:
+            raise ConfigError(f"{path}: [parameters.{fmu}]: the system has no FMU '{fmu}' "
+                              f"({', '.join(system.fmus)})")
+        values = pt.table(fmu)
+        parameters[fmu] = {k: values.get(k, (float, int, bool), expect="a number or boolean") for k in values.data}
+    pt.finish()
+    r.finish()
+    return Scenario(path=path, name=path.stem, description=description, system=system, controller=controller,
+                    stop_time=stop, step=step, scheme=scheme, record_every=every, start_time=start,
+                    parameters=parameters)
+
+
+def to_system(scenario: Scenario, resolve: Callable[[str, str], Path]) -> System:
+    """The master's System for a scenario; resolve(fmu_name, 'builtin:X' or path) gives an FMU file."""
+    sysf = scenario.system
+    components = []
+    for name, ref in sysf.fmus.items():
+        if ref.startswith(BUILTIN):
+            fmu = resolve(name, ref[len(BUILTIN):])
+        else:
+            fmu = Path(ref) if Path(ref).is_absolute() else sysf.path.parent / ref
+        components.append(Component(name, Path(fmu), dict(scenario.parameters.get(name, {}))))
+    record = list(sysf.record)
+    for t in sysf.tracking:
+        record += [t.signal, t.reference]
+    for c in sysf.commands:
+        record += [c.command, c.applied]
+    record = list(dict.fromkeys(record))
+    return System(components=components, connections=sysf.connections, order=sysf.order or None,
+                  contracts=sysf.contracts, record=record, optional_record=sysf.optional_record,
+                  source=str(sysf.path))
