@@ -1,4 +1,4 @@
-"""The `hfv-cosim` command line: build, trim (and, as they come, run, compare, campaign)."""
+"""The `hfv-cosim` command line: run a scenario, build and trim the plant, export SSP, benchmark."""
 
 from __future__ import annotations
 
@@ -80,9 +80,64 @@ def cmd_trim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _summary(out) -> str:
+    m = out.metrics
+    lines = [f"{m['scenario']} with {m['controller']}, {m['scheme']}, step {m['step']:g} s: {m['status']}"
+             + (f" ({m['reason']})" if m["reason"] else "")]
+    lines.append(f"  {'metric':<22} {'value':>14}")
+    rows = []
+    for key in m:
+        if key.endswith(("_err_min", "_err_max", "_err_final")) or key.startswith(("iae_", "rms_")) \
+                or key.endswith("_saturated_time"):
+            rows.append((key, m[key]))
+    rows += [("sim_time [s]", m["sim_time"]), ("steps", m["steps"]), ("wall_time [s]", m["wall_time"]),
+             ("us_per_step", m["us_per_step"]), ("real_time_factor", m["real_time_factor"])]
+    for key, value in rows:
+        lines.append(f"  {key:<22} {value:>14.6g}" if isinstance(value, (int, float)) else f"  {key:<22} {value!s:>14}")
+    lines.append("  files: " + ", ".join(str(f) for f in out.files))
+    return "\n".join(lines)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .progress import ProgressBar
+    from .run import run_scenario
+
+    out_dir = args.out or f"results/{Path(args.scenario).stem}"
+    bar = ProgressBar(f"{Path(args.scenario).stem}")
+    try:
+        out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step,
+                           scheme=args.scheme, stop_time=args.stop_time, build_dir=args.build_dir,
+                           figures=not args.no_figures, progress=bar)
+    finally:
+        bar.close()
+    print(_summary(out))
+    for line in out.result.log[:5]:
+        print(f"  log: {line}".splitlines()[0])
+    if out.result.status != "ok":
+        print(f"hfv-cosim: run {out.result.status} at t = {out.result.end_time:.6g} s: {out.result.reason}"
+              .splitlines()[0], file=sys.stderr)
+        return 1
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hfv-cosim", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command")
+
+    from .catalog import CONTROLLERS, DEFAULT_CONTROLLER
+
+    p = sub.add_parser("run", help="run a scenario (the default job): result.csv, metrics.json, figures")
+    p.add_argument("--scenario", default="nominal", help="scenario name in scenarios/ or a TOML file (default nominal)")
+    p.add_argument("--controller", help="controller name (" + ", ".join(
+        f"{k}{' (default)' if k == DEFAULT_CONTROLLER else ''}" for k in CONTROLLERS)
+        + ") or a controller FMU; default: the scenario's")
+    p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
+    p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
+    p.add_argument("--stop-time", type=float, help="end time in s (default: the scenario's)")
+    p.add_argument("--out", help="output directory (default results/SCENARIO)")
+    p.add_argument("--build-dir", default="build/fmus", help="where the FMUs are built on first use")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("build", help="build HfvPlant.fmu (native FMI 2.0, CS and ME)")
     p.add_argument("--out", default="build/fmus", help="output directory (default: build/fmus)")
@@ -104,13 +159,19 @@ def main(argv: list[str] | None = None) -> int:
     from plant_fmu.build import BuildError
     from plant_fmu.trim import PlantError, TrimError
 
+    from controller.build import ControllerBuildError
+
+    from .master import ConfigError
+
     args = make_parser().parse_args(argv)
+    if not getattr(args, "func", None):  # no command: the main job
+        args = make_parser().parse_args(["run", *(argv or [])])
     try:
         return args.func(args)
     except KeyboardInterrupt:
         print("hfv-cosim: interrupted", file=sys.stderr)
         return 130
-    except (CliError, BuildError, TrimError, PlantError, KeyError, ValueError, OSError) as exc:
+    except (CliError, ConfigError, ControllerBuildError, BuildError, TrimError, PlantError, KeyError, ValueError, OSError) as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         if isinstance(exc, KeyError):
             message = str(exc.args[0]) if exc.args else "unknown key"

@@ -78,7 +78,8 @@ class RunResult:
     stop_time: float
     step: float
     scheme: str
-    wall_time: float
+    wall_time: float  # the whole run: extraction, instantiation, initialization, stepping
+    loop_time: float = 0.0  # the macro-step loop alone
     log: list[str] = field(default_factory=list)
 
     def series(self, name: str) -> np.ndarray:
@@ -312,6 +313,7 @@ class Master:
             row = self._record(rec_plan, values, times, 0, start_time)
             status, reason, done = "ok", "", 0
             chunk = max(1, min(n_steps // 100, 5000))
+            loop0 = time.perf_counter()
             try:
                 k = 0
                 while k < n_steps:
@@ -331,6 +333,7 @@ class Master:
             except KeyboardInterrupt:
                 status, reason = "interrupted", "interrupted by the user"
                 row = min(row, 1 + done // record_every)
+            loop_time = time.perf_counter() - loop0
             end_time = stop_time if done == n_steps and status == "ok" else start_time + done * step
         finally:
             log = [f"{f.name}: {r}" for f in fmus for r in f.log.records if r.status >= 1]
@@ -339,7 +342,7 @@ class Master:
         return RunResult(names=[f"{c}.{v}" for c, v in self.record], time=times[:row].copy(),
                          values=values[:row].copy(), status=status, reason=reason, steps=done,
                          start_time=start_time, end_time=end_time, stop_time=stop_time, step=step,
-                         scheme=scheme, wall_time=time.perf_counter() - wall0, log=log)
+                         scheme=scheme, wall_time=time.perf_counter() - wall0, loop_time=loop_time, log=log)
 
     def _initialize(self, fmus: list[_Loaded], start: float, stop: float) -> None:
         from fmpy.fmi1 import FMICallException
