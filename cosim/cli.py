@@ -120,6 +120,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export_ssp(args: argparse.Namespace) -> int:
+    from .run import prepare
+    from .ssp import export_ssp
+
+    sc, master = prepare(args.scenario, controller=args.controller, step=args.step, build_dir=args.build_dir)
+    out = export_ssp(master, args.out, sc.name, sc.start_time, sc.stop_time, sc.step)
+    print(f"wrote {out} ({len(master.system.components)} FMUs, {len(master.connections)} connections, "
+          f"step {sc.step:g} s, stop {sc.stop_time:g} s)")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import main as bench_main
+
+    return bench_main(args)
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hfv-cosim", description=__doc__)
     sub = parser.add_subparsers(dest="command")
@@ -138,6 +155,22 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--build-dir", default="build/fmus", help="where the FMUs are built on first use")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("export-ssp", help="write a scenario's system as an SSP 1.0 package")
+    p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
+    p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
+    p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
+    p.add_argument("--out", required=True, help="the .ssp file to write")
+    p.add_argument("--build-dir", default="build/fmus", help="where the FMUs are built on first use")
+    p.set_defaults(func=cmd_export_ssp)
+
+    p = sub.add_parser("bench", help="us per macro step: bare FMI calls, this master, FMPy's simulate_ssp, libcosim")
+    p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
+    p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
+    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement (default 10)")
+    p.add_argument("--repeat", type=int, default=3, help="repetitions, the best is reported (default 3)")
+    p.add_argument("--build-dir", default="build/fmus", help="where the FMUs are built on first use")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("build", help="build HfvPlant.fmu (native FMI 2.0, CS and ME)")
     p.add_argument("--out", default="build/fmus", help="output directory (default: build/fmus)")

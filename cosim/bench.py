@@ -1,0 +1,122 @@
+"""`hfv-cosim bench`: microseconds per macro step of one system, four ways, side by side.
+
+(a) the floor: the FMI calls the system needs per step (getReal into the
+    destination's buffer, setReal, doStep on each FMU) as straight-line code
+    with preallocated ctypes buffers and no checks;
+(b) this master (Gauss-Seidel and Jacobi, recording every 10th point);
+(c) FMPy's `simulate_ssp` on the exported SSP;
+(d) libcosim (libcosimpy) on the exported SSP.
+All run the same FMUs in this process, one after the other.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from pathlib import Path
+
+
+def _floor(master, seconds: float, step: float) -> float:
+    """µs per step of the unrolled FMI calls of the Gauss-Seidel plan."""
+    fmus = [master.fmus[n] for n in master.order]
+    master._initialize(fmus, 0.0, seconds)
+    try:
+        plan, _, _ = master._plan(fmus)
+        env, body = {}, []
+        for i, (f, groups, set_real, do_step, handle, in_vr, n_in, in_val) in enumerate(plan):
+            for j, (src, get_real, src_h, vr, n, dst) in enumerate(groups):
+                env[f"g{i}_{j}"] = get_real
+                body.append(f"    g{i}_{j}({src_h}, {vr}, {n}, {dst})")
+            env[f"s{i}"], env[f"d{i}"] = set_real, do_step
+            if n_in:
+                body.append(f"    s{i}({handle}, {in_vr}, {n_in}, {in_val})")
+            body.append(f"    d{i}({handle}, k * h, h, 1)")
+        source = "def loop(n, h):\n  for k in range(n):\n" + "\n".join("  " + line for line in body) + "\n"
+        exec(source, env)
+        n = int(round(seconds / step))
+        t0 = time.perf_counter()
+        env["loop"](n, step)
+        return 1e6 * (time.perf_counter() - t0) / n
+    finally:
+        for f in fmus:
+            f.close()
+
+
+def _ours(master, seconds: float, step: float, scheme: str) -> float:
+    r = master.run(seconds, step, scheme, record_every=10)
+    if r.status != "ok":
+        raise RuntimeError(f"benchmark run ended with {r.status}: {r.reason}")
+    return 1e6 * r.loop_time / r.steps
+
+
+def _simulate_ssp(ssp: Path, master, seconds: float, step: float) -> float:
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import Parameter, ParameterSet
+
+    # simulate_ssp ignores the .ssd's parameter bindings; hand them over as one set.
+    ps = ParameterSet(name="scenario")
+    for comp in master.system.components:
+        for name, value in comp.parameters.items():
+            p = Parameter(name=f"{comp.name}.{name}")
+            p.type, p.value = "Real", float(value)
+            ps.parameters.append(p)
+    t0 = time.perf_counter()
+    simulate_ssp(str(ssp), stop_time=seconds, step_size=step, parameter_set=ps)
+    return 1e6 * (time.perf_counter() - t0) / int(round(seconds / step))
+
+
+def _libcosim(ssp: Path, seconds: float, step: float) -> float:
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_ssp_file(str(ssp), step_size=int(round(step * 1e9)))
+    n = int(round(seconds / step))
+    t0 = time.perf_counter()
+    if not execution.step(n):
+        raise RuntimeError("libcosim failed to step the exported system")
+    return 1e6 * (time.perf_counter() - t0) / n
+
+
+def measure(scenario: str = "nominal", controller: str | None = None, seconds: float = 10.0, repeat: int = 3,
+            build_dir="build/fmus") -> dict[str, float]:
+    """Best-of-`repeat` µs per macro step for every contender (NaN where one cannot run)."""
+    from .run import prepare
+    from .ssp import export_ssp
+
+    sc, master = prepare(scenario, controller=controller, build_dir=build_dir)
+    step = sc.step
+    results: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory(prefix="hfv-bench-") as tmp:
+        ssp = export_ssp(master, Path(tmp) / f"{sc.name}.ssp", sc.name, 0.0, seconds, step)
+        contenders = {
+            "(a) floor: bare FMI calls": lambda: _floor(master, seconds, step),
+            "(b) hfv-cosim master, Gauss-Seidel": lambda: _ours(master, seconds, step, "gauss-seidel"),
+            "(b) hfv-cosim master, Jacobi": lambda: _ours(master, seconds, step, "jacobi"),
+            "(c) fmpy simulate_ssp": lambda: _simulate_ssp(ssp, master, seconds, step),
+            "(d) libcosim (libcosimpy)": lambda: _libcosim(ssp, seconds, step),
+        }
+        for _ in range(repeat):
+            for name, fn in contenders.items():
+                try:
+                    results.setdefault(name, []).append(fn())
+                except ImportError:
+                    results.setdefault(name, []).append(math.nan)
+    return {name: min(v) for name, v in results.items()}
+
+
+def main(args) -> int:
+    """Print the table of `measure` with ratios to the floor and real-time factors at the scenario's step."""
+    from .run import prepare
+
+    sc, _ = prepare(args.scenario, controller=args.controller, build_dir=args.build_dir)
+    print(f"benchmark: {sc.name} with {args.controller or sc.controller}, step {sc.step:g} s, "
+          f"{args.seconds:g} simulated s, best of {args.repeat}")
+    figures = measure(args.scenario, args.controller, args.seconds, args.repeat, args.build_dir)
+    floor = figures["(a) floor: bare FMI calls"]
+    print(f"  {'contender':<38} {'us/step':>9} {'x floor':>8} {'RTF @ 1 kHz':>12}")
+    for name, us in figures.items():
+        rtf = 1e3 / us if us > 0 else math.nan
+        print(f"  {name:<38} {us:9.2f} {us / floor:8.2f} {rtf:12.1f}")
+    return 0
