@@ -52,6 +52,8 @@ def resolver(controller_name: str, build_dir: Path | str = DEFAULT_BUILD_DIR):
         if builtin == "reference":
             return reference(build_dir)
         if builtin == "controller":
+            if not controller_name:
+                raise ConfigError(f"FMU '{fmu_name}' is the scenario's controller, but the scenario names none")
             return controller(controller_name, build_dir)
         raise ConfigError(f"FMU '{fmu_name}': no builtin FMU '{builtin}' (known: plant, reference, controller)")
 

@@ -152,7 +152,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
     p.add_argument("--stop-time", type=float, help="end time in s (default: the scenario's)")
     p.add_argument("--out", help="output directory (default results/SCENARIO)")
-    p.add_argument("--build-dir", default="build/fmus", help="where the FMUs are built on first use")
+    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=cmd_run)
 
@@ -161,7 +161,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
     p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
     p.add_argument("--out", required=True, help="the .ssp file to write")
-    p.add_argument("--build-dir", default="build/fmus", help="where the FMUs are built on first use")
+    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
     p.set_defaults(func=cmd_export_ssp)
 
     p = sub.add_parser("bench", help="us per macro step: bare FMI calls, this master, FMPy's simulate_ssp, libcosim")
@@ -169,7 +169,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement (default 10)")
     p.add_argument("--repeat", type=int, default=3, help="repetitions, the best is reported (default 3)")
-    p.add_argument("--build-dir", default="build/fmus", help="where the FMUs are built on first use")
+    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("build", help="build HfvPlant.fmu (native FMI 2.0, CS and ME)")
@@ -181,7 +181,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--h", type=float, default=85000.0, help="altitude, ft (default 85000)")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="override a plant parameter")
     p.add_argument("--fmu", help="plant FMU to trim (default: the built one)")
-    p.add_argument("--build-dir", default="build/fmus", help="where the plant FMU is built on first use")
+    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the plant FMU is built on first use (env HFV_COSIM_BUILD_DIR)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_trim)
     return parser

@@ -205,7 +205,7 @@ def load_scenario(name_or_file: str) -> Scenario:
     description = r.get("description", str, "")
     system_ref = r.get("system", str)
     system = load_system((path.parent / system_ref) if not Path(system_ref).is_absolute() else Path(system_ref))
-    controller = r.get("controller", str)
+    controller = r.get("controller", str, "")
     start = r.get("start_time", float, 0.0)
     stop = r.get("stop_time", float, check=lambda v: v > start, expect=f"a number greater than start_time {start}")
     step = r.get("step", float, 1e-3, check=lambda v: v > 0, expect="a positive number")

@@ -86,3 +86,47 @@ def plant_copy(plant_fmu, tmp_path_factory):
         return dest
 
     return copy
+
+
+@pytest.fixture(scope="session")
+def build_dir(plant_fmu, tmp_path_factory) -> Path:
+    """A build directory holding all of the project's FMUs (the plant is the session's)."""
+    from cosim import catalog
+    from plant_fmu.build import MODEL_NAME, inputs_digest
+
+    d = tmp_path_factory.mktemp("build")
+    shutil.copyfile(plant_fmu, d / plant_fmu.name)
+    (d / f".{MODEL_NAME}.digest").write_text(inputs_digest())
+    catalog.reference(d)
+    catalog.controller("lqr", d)
+    return d
+
+
+@pytest.fixture(scope="session")
+def reference_fmu(build_dir) -> Path:
+    return build_dir / "HfvReference.fmu"
+
+
+@pytest.fixture(scope="session")
+def lqr_fmu(build_dir) -> Path:
+    return build_dir / "LqrController.fmu"
+
+
+@pytest.fixture
+def cli_env(build_dir, monkeypatch, tmp_path):
+    """Run the CLI in a fresh directory with the session's FMUs."""
+    monkeypatch.setenv("HFV_COSIM_BUILD_DIR", str(build_dir))
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+@pytest.fixture(scope="session")
+def nominal_runs(build_dir, tmp_path_factory):
+    """The nominal scenario with the LQR controller at 1 ms, once per scheme (shared by several tests)."""
+    from cosim.run import run_scenario
+
+    runs = {}
+    for scheme in ("gauss-seidel", "jacobi"):
+        out = tmp_path_factory.mktemp(f"nominal-{scheme}")
+        runs[scheme] = (run_scenario("nominal", out, controller="lqr", scheme=scheme, build_dir=build_dir), out)
+    return runs

@@ -46,7 +46,11 @@ class HfvReference(Fmi2Slave):
             steps = [(getattr(self, f"{ch}_step{k}_time"), getattr(self, f"{ch}_step{k}_value"))
                      for k in range(1, STEP_SLOTS + 1)]
             steps = [(t, v) for t, v in steps if t < NEVER]
-            self._filters[ch] = laws.Prefilter(getattr(self, f"{ch}_init"), steps, self.zeta_f, self.omega_f)
+            try:
+                self._filters[ch] = laws.Prefilter(getattr(self, f"{ch}_init"), steps, self.zeta_f, self.omega_f)
+            except ValueError as exc:
+                self.log(f"channel {ch}: {exc}", Fmi2Status.error)
+                raise
         self._publish(self._t0)
 
     def setup_experiment(self, start_time, stop_time, tolerance):
