@@ -52,15 +52,10 @@ def _ours(master, seconds: float, step: float, scheme: str) -> float:
 
 def _simulate_ssp(ssp: Path, master, seconds: float, step: float) -> float:
     from fmpy.ssp.simulation import simulate_ssp
-    from fmpy.ssp.ssd import Parameter, ParameterSet
 
-    # simulate_ssp ignores the .ssd's parameter bindings; hand them over as one set.
-    ps = ParameterSet(name="scenario")
-    for comp in master.system.components:
-        for name, value in comp.parameters.items():
-            p = Parameter(name=f"{comp.name}.{name}")
-            p.type, p.value = "Real", float(value)
-            ps.parameters.append(p)
+    from .ssp import fmpy_parameter_set
+
+    ps = fmpy_parameter_set(master)
     t0 = time.perf_counter()
     simulate_ssp(str(ssp), stop_time=seconds, step_size=step, parameter_set=ps)
     return 1e6 * (time.perf_counter() - t0) / int(round(seconds / step))

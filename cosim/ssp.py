@@ -96,3 +96,19 @@ def export_ssp(master: Master, out: Path | str, name: str, start_time: float, st
             for arc, path in files.items():
                 z.write(path, arc)
     return out
+
+
+def fmpy_parameter_set(master: Master):
+    """The system's parameter values as one FMPy ParameterSet ('fmu.var' names).
+
+    FMPy's `simulate_ssp` ignores the parameter bindings of the .ssd and takes them this way.
+    """
+    from fmpy.ssp.ssd import Parameter, ParameterSet
+
+    ps = ParameterSet(name="scenario")
+    for comp in master.system.components:
+        for name, value in comp.parameters.items():
+            p = Parameter(name=f"{comp.name}.{name}")
+            p.type, p.value = _value(value)[0], value
+            ps.parameters.append(p)
+    return ps

@@ -72,16 +72,11 @@ def test_libcosim_runs_the_exported_ssp_and_matches_our_jacobi_run(exported):
 
 def test_fmpy_simulate_ssp_runs_it_but_starts_from_zero_inputs(exported):
     from fmpy.ssp.simulation import simulate_ssp
-    from fmpy.ssp.ssd import Parameter, ParameterSet
+
+    from cosim.ssp import fmpy_parameter_set
 
     sc, master, ssp, ours = exported
-    ps = ParameterSet(name="scenario")
-    for comp in master.system.components:
-        for name, value in comp.parameters.items():
-            p = Parameter(name=f"{comp.name}.{name}")
-            p.type, p.value = "Real", float(value)
-            ps.parameters.append(p)
-    res = simulate_ssp(str(ssp), stop_time=2.0, step_size=sc.step, parameter_set=ps)
+    res = simulate_ssp(str(ssp), stop_time=2.0, step_size=sc.step, parameter_set=fmpy_parameter_set(master))
     assert len(res) in (2000, 2001)  # it advances time by repeated addition, so it may take one step more
     # simulate_ssp sets every input connector to 0.0 before the first step (no initial exchange), so the
     # controller's first sample is V = h = 0 and the plant's first step flies Phi = delta_e = 0. Our run
