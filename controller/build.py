@@ -16,7 +16,8 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 FMU_SCRIPTS = HERE / "fmus"
-LAW_MODULES = ("__init__.py", "contract.py", "reference.py", "lqr.py")
+LAW_MODULES = ("__init__.py", "contract.py", "reference.py", "lqr.py", "fuzzy.py", "critic.py",
+               "sacd_params.py", "sacd_velocity.py", "sacd_altitude.py", "sacd.py")
 IMPORT_LINE = "from controller import "
 
 
@@ -113,5 +114,28 @@ def build_lqr(out_dir: Path | str, plant_fmu: Path | str) -> Path:
     def make():
         design = lqr_design(plant_fmu)
         _build("hfv_lqr_fmu.py", out, {"lqr_design.json": json.dumps(design, indent=1, sort_keys=True)})
+
+    return _stamped(out, laws_digest() + plant_digest, make)
+
+
+def sacd_defaults(plant_fmu: Path | str) -> dict:
+    """The SACD parameters taken from the plant at build time: trim inputs and control effectiveness."""
+    from plant_fmu.trim import linearize, trim
+    from plant_fmu.variables import STATES
+
+    point = trim(plant_fmu)
+    _, b = linearize(plant_fmu, point)
+    return {"Phi_trim": point.Phi, "delta_e_trim": point.delta_e,
+            "b_V": float(b[STATES.index("V"), 0]), "b_Q": float(b[STATES.index("Q"), 1])}
+
+
+def build_sacd(out_dir: Path | str, plant_fmu: Path | str) -> Path:
+    """SacdController.fmu in out_dir, its trim inputs and effectiveness estimates from plant_fmu."""
+    out = Path(out_dir) / "SacdController.fmu"
+    plant_digest = hashlib.sha256(Path(plant_fmu).read_bytes()).hexdigest()
+
+    def make():
+        defaults = sacd_defaults(plant_fmu)
+        _build("hfv_sacd_fmu.py", out, {"sacd_defaults.json": json.dumps(defaults, indent=1, sort_keys=True)})
 
     return _stamped(out, laws_digest() + plant_digest, make)

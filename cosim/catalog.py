@@ -12,9 +12,13 @@ from .master import ConfigError
 
 DEFAULT_BUILD_DIR = Path("build/fmus")
 CONTROLLERS = {
+    "sacd": "SACD controller of Bu and Qi (2022), the printed laws (variant 'paper')",
+    "sacd-improved": "SACD controller, variant 'improved' (sign-correct critics, control-effectiveness scaling)",
     "lqr": "LQR tracking controller with integral action, gains from the plant's linearization at trim",
 }
-DEFAULT_CONTROLLER = "lqr"
+DEFAULT_CONTROLLER = "sacd"
+# Parameter values a controller name implies (a scenario's [parameters.controller] still wins).
+CONTROLLER_PARAMETERS = {"sacd": {"variant": "paper"}, "sacd-improved": {"variant": "improved"}}
 
 
 def plant(build_dir: Path | str = DEFAULT_BUILD_DIR) -> Path:
@@ -40,6 +44,10 @@ def controller(name_or_file: str, build_dir: Path | str = DEFAULT_BUILD_DIR) -> 
         from controller.build import build_lqr
 
         return build_lqr(build_dir, plant(build_dir))
+    if name_or_file in ("sacd", "sacd-improved"):
+        from controller.build import build_sacd
+
+        return build_sacd(build_dir, plant(build_dir))
     raise ConfigError(f"no controller '{name_or_file}' (known: {', '.join(CONTROLLERS)}, or a path to an .fmu)")
 
 
@@ -58,3 +66,12 @@ def resolver(controller_name: str, build_dir: Path | str = DEFAULT_BUILD_DIR):
         raise ConfigError(f"FMU '{fmu_name}': no builtin FMU '{builtin}' (known: plant, reference, controller)")
 
     return resolve
+
+
+def implied_parameters(controller_name: str):
+    """The `implied` function for `scenario.to_system`: parameters a controller name comes with."""
+
+    def implied(fmu_name: str, builtin: str) -> dict:
+        return dict(CONTROLLER_PARAMETERS.get(controller_name, {})) if builtin == "controller" else {}
+
+    return implied

@@ -94,7 +94,7 @@ def _split(ref: str, where: str) -> tuple[str, str]:
     return comp, var
 
 
-_TYPES = {"Real": float, "Integer": int, "Boolean": bool}
+_TYPES = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 
 
 class _Loaded:
@@ -217,7 +217,9 @@ class Master:
                 kind = _TYPES.get(v.type)
                 if kind is None:
                     raise ConfigError(f"{where}: '{f.name}.{name}' has type {v.type}, which cannot be set here")
-                if kind is bool:
+                if kind is str:
+                    ok = isinstance(value, str)
+                elif kind is bool:
                     ok = isinstance(value, bool)
                 elif kind is int:
                     ok = isinstance(value, int) and not isinstance(value, bool)
@@ -358,7 +360,7 @@ class Master:
             for name, value in f.parameters.items():
                 v = f.vars[name]
                 setter = {"Real": f.slave.setReal, "Integer": f.slave.setInteger,
-                          "Boolean": f.slave.setBoolean}[v.type]
+                          "Boolean": f.slave.setBoolean, "String": f.slave.setString}[v.type]
                 call(f, f"{name} = {value!r}", setter, [v.valueReference], [value])
         for f in fmus:
             call(f, "to enter initialization", f.slave.enterInitializationMode)

@@ -41,7 +41,7 @@ def prepare(scenario: str | Scenario = "nominal", controller: str | None = None,
     if stop_time is not None:
         changes["stop_time"] = stop_time
     sc = replace(sc, **changes)
-    system = to_system(sc, catalog.resolver(sc.controller, build_dir))
+    system = to_system(sc, catalog.resolver(sc.controller, build_dir), catalog.implied_parameters(sc.controller))
     return sc, Master(system)
 
 

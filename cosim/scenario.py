@@ -218,7 +218,8 @@ def load_scenario(name_or_file: str) -> Scenario:
             raise ConfigError(f"{path}: [parameters.{fmu}]: the system has no FMU '{fmu}' "
                               f"({', '.join(system.fmus)})")
         values = pt.table(fmu)
-        parameters[fmu] = {k: values.get(k, (float, int, bool), expect="a number or boolean") for k in values.data}
+        parameters[fmu] = {k: values.get(k, (float, int, bool, str), expect="a number, boolean or string")
+                           for k in values.data}
     pt.finish()
     r.finish()
     return Scenario(path=path, name=path.stem, description=description, system=system, controller=controller,
@@ -226,16 +227,24 @@ def load_scenario(name_or_file: str) -> Scenario:
                     parameters=parameters)
 
 
-def to_system(scenario: Scenario, resolve: Callable[[str, str], Path]) -> System:
-    """The master's System for a scenario; resolve(fmu_name, 'builtin:X' or path) gives an FMU file."""
+def to_system(scenario: Scenario, resolve: Callable[[str, str], Path],
+              implied: Callable[[str, str], dict] | None = None) -> System:
+    """The master's System for a scenario.
+
+    resolve(fmu_name, builtin_name) gives the FMU file of a 'builtin:NAME'; implied(fmu_name,
+    builtin_name) the parameter values that builtin comes with (the scenario's own win).
+    """
     sysf = scenario.system
     components = []
     for name, ref in sysf.fmus.items():
+        params = {}
         if ref.startswith(BUILTIN):
             fmu = resolve(name, ref[len(BUILTIN):])
+            params.update(implied(name, ref[len(BUILTIN):]) if implied else {})
         else:
             fmu = Path(ref) if Path(ref).is_absolute() else sysf.path.parent / ref
-        components.append(Component(name, Path(fmu), dict(scenario.parameters.get(name, {}))))
+        params.update(scenario.parameters.get(name, {}))
+        components.append(Component(name, Path(fmu), params))
     record = list(sysf.record)
     for t in sysf.tracking:
         record += [t.signal, t.reference]

@@ -1,0 +1,69 @@
+"""The fuzzy basis of the SACD laws: w(X)^T w(X) of a grid rule base with Gaussian memberships.
+
+w_j(X) = prod_i mu_ij(X_i) / sum_j prod_i mu_ij(X_i) (eq. 8). On a grid rule base
+(every combination of one membership function per input is a rule) both sums
+factor over the inputs:
+
+    w^T w = prod_i [ sum_k mu_ik(X_i)^2 / (sum_k mu_ik(X_i))^2 ]
+
+so N = prod_i n_i rules cost sum_i n_i exponentials, not N products.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Axis:
+    """n Gaussian membership functions evenly spaced over [low, high] for one input."""
+
+    low: float
+    high: float
+    n: int
+    width: float = 1.0  # standard deviation as a fraction of the spacing
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.n, int) and self.n >= 1):
+            raise ValueError(f"fuzzy axis needs n >= 1 membership functions, got {self.n}")
+        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.high > self.low):
+            raise ValueError(f"fuzzy axis needs low < high, got [{self.low}, {self.high}]")
+        if not (math.isfinite(self.width) and self.width > 0):
+            raise ValueError(f"fuzzy membership width must be positive, got {self.width}")
+
+    def centres(self) -> list[float]:
+        if self.n == 1:
+            return [0.5 * (self.low + self.high)]
+        step = (self.high - self.low) / (self.n - 1)
+        return [self.low + k * step for k in range(self.n)]
+
+    def sigma(self) -> float:
+        span = self.high - self.low
+        return self.width * (span / (self.n - 1) if self.n > 1 else span)
+
+
+class GridRuleBase:
+    """The rule base over the measured states; `wtw(values)` is w^T w in (0, 1]."""
+
+    def __init__(self, axes: list[Axis]):
+        self.axes = list(axes)
+        self._terms = [(a.centres(), 1.0 / (2.0 * a.sigma() ** 2)) for a in self.axes]
+
+    @property
+    def rules(self) -> int:
+        return math.prod(a.n for a in self.axes)
+
+    def wtw(self, values) -> float:
+        result = 1.0
+        for x, (centres, inv2s2) in zip(values, self._terms):
+            # Memberships relative to the nearest centre's: the ratio is unchanged and never 0/0,
+            # however far outside the envelope x lies.
+            d0 = min((x - c) ** 2 for c in centres)
+            s1 = s2 = 0.0
+            for c in centres:
+                m = math.exp(-((x - c) ** 2 - d0) * inv2s2)
+                s1 += m
+                s2 += m * m
+            result *= s2 / (s1 * s1)
+        return result
