@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -28,7 +29,7 @@ class ControllerBuildError(RuntimeError):
 def laws_digest() -> str:
     """Hash of the law modules and FMU scripts: names the bundled package and stamps builds."""
     h = hashlib.sha256()
-    for path in [*(HERE / m for m in LAW_MODULES), *sorted(FMU_SCRIPTS.glob("*.py"))]:
+    for path in [*(HERE / m for m in LAW_MODULES), *sorted(FMU_SCRIPTS.glob("*.py")), Path(__file__)]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()
@@ -38,7 +39,36 @@ def laws_package() -> str:
     return f"hfv_laws_{laws_digest()[:12]}"
 
 
+def _forget_stale(package: str) -> str:
+    """Lines for an FMU script: drop cached copies of the laws whose files are gone.
+
+    Another of our FMUs, loaded earlier in the same process and since freed, may have left the
+    package in sys.modules pointing into its deleted extraction directory; a submodule it never
+    imported could then not be found. A live copy (same content, same hash) is kept and shared.
+    """
+    return (f"import os as _os, sys as _sys\n"
+            f"for _m in [_m for _m in _sys.modules if _m == {package!r} or _m.startswith({package + '.'!r})]:\n"
+            f"    if not _os.path.exists(getattr(_sys.modules[_m], '__file__', None) or ''):\n"
+            f"        del _sys.modules[_m]\n")
+
+
 def _build(script_name: str, out: Path, extra_files: dict[str, str] | None = None) -> Path:
+    """Build in a fresh interpreter: one that has run Python FMUs holds their bundled copies of
+    pythonfmu (without the binaries the builder packs) and of the laws on sys.path and in sys.modules."""
+    import subprocess
+
+    with tempfile.TemporaryDirectory(prefix="hfv-ctrl-args-") as tmp:
+        extra = Path(tmp) / "extra.json"
+        extra.write_text(json.dumps(extra_files or {}))
+        proc = subprocess.run([sys.executable, "-m", "controller.build", script_name, str(out), str(extra)],
+                              capture_output=True, text=True, cwd=HERE.parent)
+    if proc.returncode != 0:
+        lines = (proc.stderr or proc.stdout).strip().splitlines()
+        raise ControllerBuildError(lines[-1] if lines else f"building {out.name} failed")
+    return out
+
+
+def _build_here(script_name: str, out: Path, extra_files: dict[str, str] | None = None) -> Path:
     from pythonfmu.builder import FmuBuilder
 
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -54,14 +84,13 @@ def _build(script_name: str, out: Path, extra_files: dict[str, str] | None = Non
             raise ControllerBuildError(f"{script_name}: no '{IMPORT_LINE}...' line to bind the laws")
         script = stage / "script" / script_name
         script.parent.mkdir()
-        script.write_text(source.replace(IMPORT_LINE, f"from {package} import "))
+        script.write_text(source.replace(IMPORT_LINE, _forget_stale(package) + f"from {package} import "))
         files = [pkg]
         for name, text in (extra_files or {}).items():
             (stage / name).write_text(text)
             files.append(stage / name)
         tmp_out = stage / "out"
         tmp_out.mkdir()
-        import sys
         sys.path.insert(0, str(stage))  # the builder imports the script, which imports the laws
         try:
             built = FmuBuilder.build_FMU(script, dest=tmp_out, project_files=files)
@@ -69,8 +98,6 @@ def _build(script_name: str, out: Path, extra_files: dict[str, str] | None = Non
             raise ControllerBuildError(f"building {out.name} from {script_name}: {exc}") from exc
         finally:
             sys.path.remove(str(stage))
-            for name in [m for m in sys.modules if m == package or m.startswith(package + ".")]:
-                del sys.modules[name]
         partial = out.with_suffix(".fmu.part")
         shutil.copyfile(built, partial)
         os.replace(partial, out)
@@ -139,3 +166,10 @@ def build_sacd(out_dir: Path | str, plant_fmu: Path | str) -> Path:
         _build("hfv_sacd_fmu.py", out, {"sacd_defaults.json": json.dumps(defaults, indent=1, sort_keys=True)})
 
     return _stamped(out, laws_digest() + plant_digest, make)
+
+
+if __name__ == "__main__":  # python -m controller.build SCRIPT OUT EXTRA_JSON: what _build runs
+    try:
+        _build_here(sys.argv[1], Path(sys.argv[2]), json.loads(Path(sys.argv[3]).read_text()))
+    except ControllerBuildError as exc:
+        sys.exit(str(exc))

@@ -37,3 +37,9 @@ def weight_rates(alpha: float, q, r, A, e, u, lam) -> list[float]:
     bracket = (sum(si * ai for si, ai in zip(sigma, A)) + sum(qi * ei * ei for qi, ei in zip(q, e))
                + sum(ri * ui * ui for ri, ui in zip(r, u)))
     return [-alpha * si * bracket for si in sigma]
+
+
+def weight_rate(alpha: float, q: float, r: float, A: float, e: float, u: float, lam: float) -> float:
+    """A^' of a channel with its own Hamiltonian (the velocity critic): weight_rates for one channel."""
+    sigma = lam * u
+    return -alpha * sigma * (sigma * A + q * e * e + r * u * u)

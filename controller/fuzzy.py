@@ -48,21 +48,23 @@ class GridRuleBase:
 
     def __init__(self, axes: list[Axis]):
         self.axes = list(axes)
-        self._terms = [(a.centres(), 1.0 / (2.0 * a.sigma() ** 2)) for a in self.axes]
+        self._terms = [(tuple(a.centres()), 1.0 / (2.0 * a.sigma() ** 2)) for a in self.axes]
 
     @property
     def rules(self) -> int:
         return math.prod(a.n for a in self.axes)
 
     def wtw(self, values) -> float:
+        exp = math.exp
         result = 1.0
         for x, (centres, inv2s2) in zip(values, self._terms):
+            d = [(x - c) * (x - c) for c in centres]
             # Memberships relative to the nearest centre's: the ratio is unchanged and never 0/0,
             # however far outside the envelope x lies.
-            d0 = min((x - c) ** 2 for c in centres)
+            d0 = min(d)
             s1 = s2 = 0.0
-            for c in centres:
-                m = math.exp(-((x - c) ** 2 - d0) * inv2s2)
+            for di in d:
+                m = exp((d0 - di) * inv2s2)
                 s1 += m
                 s2 += m * m
             result *= s2 / (s1 * s1)

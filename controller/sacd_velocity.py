@@ -45,7 +45,7 @@ class VelocityLaw:
     def advance(self, dt: float) -> None:
         """Integrate the law's states over the frame after `command`."""
         p, e = self.p, self._e
-        rate_A = critic.weight_rates(p.alphaV, [p.qV], [p.rV], [self.AV], [e], [self.Phi_opt], [self._lam])[0]
+        rate_A = critic.weight_rate(p.alphaV, p.qV, p.rV, self.AV, e, self.Phi_opt, self._lam)
         self.int_V += e * dt
         self.phiV = leaky(self.phiV, 0.5 * p.lV * e * e * self._wtw, p.leak_V * p.kV1, dt)
         self.AV += rate_A * dt

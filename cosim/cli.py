@@ -107,7 +107,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step,
                            scheme=args.scheme, stop_time=args.stop_time, build_dir=args.build_dir,
-                           figures=not args.no_figures, progress=bar)
+                           figures=not args.no_figures, progress=bar, record_every=args.record_every)
     finally:
         bar.close()
     print(_summary(out))
@@ -151,6 +151,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
     p.add_argument("--stop-time", type=float, help="end time in s (default: the scenario's)")
+    p.add_argument("--record-every", type=int, help="record every n-th communication point (default: the scenario's)")
     p.add_argument("--out", help="output directory (default results/SCENARIO)")
     p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")

@@ -118,6 +118,7 @@ class _Loaded:
                               f"(fmiVersion {self.md.fmiVersion})")
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.slave = None
+        self.initialized = False  # entered initialization mode: terminate before freeing
         self.unzip_dir: str | None = None
         self.log = LogCapture()
 
@@ -142,7 +143,12 @@ class _Loaded:
                                instanceName=self.name)
         # Log what the FMU reports about warnings and failures, not its debug chatter.
         status_categories = [c.name for c in self.md.logCategories if c.name.startswith("logStatus")]
-        self.slave.instantiate(callbacks=self.log.callbacks, loggingOn=bool(status_categories))
+        try:
+            self.slave.instantiate(callbacks=self.log.callbacks, loggingOn=bool(status_categories))
+        except Exception as exc:  # FMPy raises a bare Exception when fmi2Instantiate returns NULL
+            self.slave = None
+            raise ConfigError(f"FMU '{self.name}' ({self.path.name}) failed to instantiate: "
+                              f"{self.message() or exc}") from None
         if status_categories:
             self.slave.setDebugLogging(True, status_categories)
         self.slave.setupExperiment(startTime=start, stopTime=stop)
@@ -167,17 +173,15 @@ class _Loaded:
         from fmpy.fmi1 import FMICallException
 
         if self.slave is not None:
-            try:
-                self.slave.terminate()
-            except FMICallException:
-                pass  # an FMU in the error or terminated state: freeing it is all that is left
-            except OSError:
-                pass
-            try:
+            if self.initialized:
+                try:
+                    self.slave.terminate()
+                except (FMICallException, OSError):
+                    pass  # an FMU in the error or terminated state: freeing it is all that is left
+            if getattr(self.slave, "component", None):
                 self.slave.freeInstance()
-            except Exception:
-                pass
             self.slave = None
+            self.initialized = False
         if self.unzip_dir:
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
             self.unzip_dir = None
@@ -364,6 +368,7 @@ class Master:
                 call(f, f"{name} = {value!r}", setter, [v.valueReference], [value])
         for f in fmus:
             call(f, "to enter initialization", f.slave.enterInitializationMode)
+            f.initialized = True
         self._propagate(call)
         for f in fmus:
             call(f, "to exit initialization", f.slave.exitInitializationMode)

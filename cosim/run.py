@@ -24,7 +24,8 @@ class RunOutput:
 
 def prepare(scenario: str | Scenario = "nominal", controller: str | None = None, step: float | None = None,
             scheme: str | None = None, stop_time: float | None = None,
-            build_dir: Path | str = catalog.DEFAULT_BUILD_DIR) -> tuple[Scenario, Master]:
+            build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
+            record_every: int | None = None) -> tuple[Scenario, Master]:
     """The scenario with the overrides applied, and a Master checked against its FMUs."""
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     changes = {}
@@ -40,6 +41,10 @@ def prepare(scenario: str | Scenario = "nominal", controller: str | None = None,
         changes["scheme"] = scheme
     if stop_time is not None:
         changes["stop_time"] = stop_time
+    if record_every is not None:
+        if not (isinstance(record_every, int) and record_every >= 1):
+            raise ConfigError(f"--record-every must be a positive integer, got {record_every}")
+        changes["record_every"] = record_every
     sc = replace(sc, **changes)
     system = to_system(sc, catalog.resolver(sc.controller, build_dir), catalog.implied_parameters(sc.controller))
     return sc, Master(system)
@@ -52,9 +57,9 @@ def _sha256(path: Path) -> str:
 def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "results/nominal",
                  controller: str | None = None, step: float | None = None, scheme: str | None = None,
                  stop_time: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
-                 figures: bool = True, progress=None) -> RunOutput:
+                 figures: bool = True, progress=None, record_every: int | None = None) -> RunOutput:
     """Run a scenario and write result.csv, metrics.json and the figures into out_dir."""
-    sc, master = prepare(scenario, controller, step, scheme, stop_time, build_dir)
+    sc, master = prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every)
     if sc.stop_time - sc.start_time < sc.step * (1 - 1e-9):
         raise ConfigError(f"{sc.path}: stop time {sc.stop_time} s is shorter than one step ({sc.step} s)")
     result = master.run(sc.stop_time, sc.step, sc.scheme, sc.start_time, sc.record_every, progress)

@@ -25,6 +25,8 @@ def _value(v) -> tuple[str, str]:
         return "Boolean", "true" if v else "false"
     if isinstance(v, int):
         return "Integer", str(v)
+    if isinstance(v, str):
+        return "String", v
     return "Real", repr(float(v))
 
 

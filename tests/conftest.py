@@ -99,6 +99,7 @@ def build_dir(plant_fmu, tmp_path_factory) -> Path:
     (d / f".{MODEL_NAME}.digest").write_text(inputs_digest())
     catalog.reference(d)
     catalog.controller("lqr", d)
+    catalog.controller("sacd", d)
     return d
 
 
@@ -110,6 +111,11 @@ def reference_fmu(build_dir) -> Path:
 @pytest.fixture(scope="session")
 def lqr_fmu(build_dir) -> Path:
     return build_dir / "LqrController.fmu"
+
+
+@pytest.fixture(scope="session")
+def sacd_fmu(build_dir) -> Path:
+    return build_dir / "SacdController.fmu"
 
 
 @pytest.fixture

@@ -43,10 +43,11 @@ def write_scenario(d: Path, system_text: str | None = None, **overrides) -> Path
 def test_no_arguments_runs_the_default_scenario_with_the_default_controller(cli_env, capsys):
     assert main([]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("nominal with lqr, gauss-seidel, step 0.001 s: ok")
+    assert out.startswith("nominal with sacd, gauss-seidel, step 0.001 s: ok")
     d = cli_env / "results" / "nominal"
     assert json.loads((d / "metrics.json").read_text())["steps"] == 200_000
     assert (d / "tracking_V.png").exists() and (d / "result.csv").exists()
+    assert (d / "critic_weights.png").exists()  # SACD outputs its critic weights
 
 
 def test_export_ssp_writes_a_package(cli_env, capsys):

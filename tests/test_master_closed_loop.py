@@ -77,5 +77,5 @@ def test_every_scenario_file_loads():
     assert names == ["large-maneuver", "nominal", "small-step"]
     for name in names:
         sc = load_scenario(name)
-        assert sc.step == 1e-3 and sc.controller == "lqr"
+        assert sc.step == 1e-3 and sc.controller == "sacd"
         tomllib.loads((root / f"{name}.toml").read_text())

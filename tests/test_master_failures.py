@@ -31,7 +31,8 @@ def test_plant_leaving_its_envelope_gives_partial_results_and_a_reason(plant_fmu
 
 
 def test_a_frame_too_long_for_the_loop_is_a_failed_run_not_a_crash(cli_env, capsys):
-    code = main(["run", "--step", "0.2", "--stop-time", "60", "--out", "long-frame", "--no-figures"])
+    code = main(["run", "--controller", "lqr", "--step", "0.2", "--stop-time", "60", "--out", "long-frame",
+                 "--no-figures"])
     assert code == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("hfv-cosim: run discard at t = ")
@@ -39,7 +40,8 @@ def test_a_frame_too_long_for_the_loop_is_a_failed_run_not_a_crash(cli_env, caps
     assert metrics["status"] == "discard" and "plant discarded" in metrics["reason"]
     assert 0 < metrics["sim_time"] < 60
     # The same loop at 0.1 s still holds (measured: stable up to 0.1 s, diverges at 0.2 s).
-    assert main(["run", "--step", "0.1", "--stop-time", "60", "--out", "ok-frame", "--no-figures"]) == 0
+    assert main(["run", "--controller", "lqr", "--step", "0.1", "--stop-time", "60", "--out", "ok-frame",
+                 "--no-figures"]) == 0
 
 
 def test_ctrl_c_keeps_the_results_so_far(build_dir, tmp_path):
