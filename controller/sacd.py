@@ -36,10 +36,11 @@ class SacdController:
     def step(self, dt: float, V, h, gamma, theta, Q, V_ref, V_ref_dot, h_ref, h_ref_dot, h_ref_ddot):
         """Commands (Phi, delta_e) from the sample at the start of a frame of length dt."""
         first = not self.started
+        preset = first and bool(self.p.bumpless)
         self.wtw = w = self.rules.wtw((V, h, gamma, theta, Q))
-        phi = self.velocity.command(V, V_ref, V_ref_dot, w, self.p.Phi_trim if first else None)
+        phi = self.velocity.command(V, V_ref, V_ref_dot, w, self.p.Phi_trim if preset else None)
         de = self.altitude.command(h, V, gamma, theta, Q, h_ref, h_ref_dot, h_ref_ddot, V_ref_dot, w,
-                                   self.p.delta_e_trim if first else None)
+                                   self.p.delta_e_trim if preset else None, first=first)
         if not (math.isfinite(phi) and math.isfinite(de)):
             raise FloatingPointError(f"SACD commands are not finite (Phi={phi}, delta_e={de})")
         self.started = True

@@ -49,16 +49,22 @@ class AltitudeLaw:
         return e_h, gamma_d, gamma_d_dot
 
     def command(self, h, V, gamma, theta, Q, h_ref, h_ref_dot, h_ref_ddot, V_ref_dot, wtw,
-                preset_to: float | None = None) -> float:
-        """delta_e for this sample; with preset_to (first sample), start every filter and integrator bumplessly."""
-        p, first = self.p, preset_to is not None
+                preset_to: float | None = None, first: bool | None = None) -> float:
+        """delta_e for this sample.
+
+        On the first sample the command filters start at their commands (45), (49); with preset_to
+        the integrators are also preset so that theta_c = theta, Q_c = Q and delta_e = preset_to.
+        """
+        p = self.p
+        first = preset_to is not None if first is None else first
+        preset = preset_to is not None
         self._e_h, self.gamma_d, gd_dot = self._gamma_d(h, V, gamma, h_ref, h_ref_dot, h_ref_ddot, V_ref_dot, first)
         self._wtw = wtw
         # Step 1: flight-path angle -> theta_c.
         e_g = gamma - self.gamma_d
         th_opt, lam1 = critic.correction(self.basis, p.KZ1, p.rh1, self.AZ[0], e_g)
         rest = -p.kg1 * e_g - 0.5 * e_g * self.phig * wtw + gd_dot
-        if first:  # theta_c(0) = theta(0): the pitch loop starts without error
+        if preset:  # theta_c(0) = theta(0): the pitch loop starts without error
             self.int_g = (rest + th_opt - self.b_g * theta) / p.kg2
         self.theta_c = (rest - p.kg2 * self.int_g + th_opt) / self.b_g
         if first:
@@ -68,7 +74,7 @@ class AltitudeLaw:
         e_th = theta - self.theta_d
         q_opt, lam2 = critic.correction(self.basis, p.KZ2, p.rh2, self.AZ[1], e_th)
         rest = -p.kth1 * e_th - e_g + th_d_dot
-        if first:  # Q_c(0) = Q(0)
+        if preset:  # Q_c(0) = Q(0)
             self.int_th = (rest + q_opt - Q) / p.kth2
         self.Q_c = rest - p.kth2 * self.int_th + q_opt
         if first:
@@ -78,7 +84,7 @@ class AltitudeLaw:
         e_Q = Q - self.Q_d
         d_opt, lam3 = critic.correction(self.basis, p.KZ3, p.rh3, self.AZ[2], e_Q)
         rest = -p.kQ1 * e_Q - 0.5 * e_Q * self.phiQ * wtw - e_th + q_d_dot
-        if first:
+        if preset:
             self.int_Q = (rest + d_opt - self.b_Q * preset_to) / p.kQ2
         self.delta_s = rest - p.kQ2 * self.int_Q
         self.delta_opt = d_opt

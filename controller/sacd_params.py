@@ -72,6 +72,8 @@ class SacdParameters:
                         "dgamma'/dtheta = 0.0697 1/s makes that loop 14 times faster and diverges)")
     b_Q: float = p(-1.526, "improved only: dQ'/d(delta_e) of the plant at trim [1/s2]")
     # Bumpless start: the first commands equal the trim inputs.
+    bumpless: int = p(1, "1: preset the integrators at the first sample so that the first commands are the trim "
+                         "inputs and theta_c = theta, Q_c = Q; 0: every integrator starts at 0, as printed")
     Phi_trim: float = p(0.268, "trim fuel equivalence ratio (the first Phi command)")
     delta_e_trim: float = p(0.2189, "trim elevator deflection [rad] (the first delta_e command)")
     # Fuzzy rule base (grid of Gaussian memberships over the flight envelope), eq. (8).
@@ -111,6 +113,8 @@ class SacdParameters:
         for name in ("b_V", "b_g", "b_Q"):
             if getattr(self, name) == 0:
                 raise ValueError(f"SACD parameter {name} must not be zero")
+        if self.bumpless not in (0, 1):
+            raise ValueError(f"SACD parameter bumpless = {self.bumpless} must be 0 or 1")
         for axis in ("V", "h", "gamma", "theta", "Q"):
             if getattr(self, f"fz_{axis}_n") < 1:
                 raise ValueError(f"SACD parameter fz_{axis}_n must be at least 1")

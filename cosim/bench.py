@@ -55,7 +55,7 @@ def _simulate_ssp(ssp: Path, master, seconds: float, step: float) -> float:
 
     from .ssp import fmpy_parameter_set
 
-    ps = fmpy_parameter_set(master)
+    ps, _ = fmpy_parameter_set(master)  # String parameters left out: it cannot set them
     t0 = time.perf_counter()
     simulate_ssp(str(ssp), stop_time=seconds, step_size=step, parameter_set=ps)
     return 1e6 * (time.perf_counter() - t0) / int(round(seconds / step))

@@ -80,6 +80,31 @@ def cmd_trim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_sets(items: list[str] | None) -> dict[str, dict]:
+    """--set FMU.VAR=VALUE items as {fmu: {var: value}}; VALUE is an int, float, true/false or a string."""
+    out: dict[str, dict] = {}
+    for item in items or []:
+        ref, sep, text = item.partition("=")
+        fmu, dot, var = ref.partition(".")
+        if not (sep and dot and fmu and var):
+            raise CliError(f"--set expects FMU.VARIABLE=VALUE, got '{item}'")
+        value: object
+        if text.lower() in ("true", "false"):
+            value = text.lower() == "true"
+        else:
+            try:
+                value = int(text)
+            except ValueError:
+                try:
+                    value = float(text)
+                except ValueError:
+                    value = text
+        if isinstance(value, float) and not math.isfinite(value):
+            raise CliError(f"--set {ref}: {text} is not finite")
+        out.setdefault(fmu, {})[var] = value
+    return out
+
+
 def _summary(out) -> str:
     m = out.metrics
     lines = [f"{m['scenario']} with {m['controller']}, {m['scheme']}, step {m['step']:g} s: {m['status']}"
@@ -107,7 +132,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step,
                            scheme=args.scheme, stop_time=args.stop_time, build_dir=args.build_dir,
-                           figures=not args.no_figures, progress=bar, record_every=args.record_every)
+                           figures=not args.no_figures, progress=bar, record_every=args.record_every,
+                           overrides=_parse_sets(args.set))
     finally:
         bar.close()
     print(_summary(out))
@@ -152,6 +178,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
     p.add_argument("--stop-time", type=float, help="end time in s (default: the scenario's)")
     p.add_argument("--record-every", type=int, help="record every n-th communication point (default: the scenario's)")
+    p.add_argument("--set", action="append", metavar="FMU.VAR=VALUE",
+                   help="override a parameter of one FMU (repeatable), e.g. controller.kh1=35")
     p.add_argument("--out", help="output directory (default results/SCENARIO)")
     p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")

@@ -25,7 +25,7 @@ class RunOutput:
 def prepare(scenario: str | Scenario = "nominal", controller: str | None = None, step: float | None = None,
             scheme: str | None = None, stop_time: float | None = None,
             build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
-            record_every: int | None = None) -> tuple[Scenario, Master]:
+            record_every: int | None = None, overrides: dict[str, dict] | None = None) -> tuple[Scenario, Master]:
     """The scenario with the overrides applied, and a Master checked against its FMUs."""
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     changes = {}
@@ -45,6 +45,13 @@ def prepare(scenario: str | Scenario = "nominal", controller: str | None = None,
         if not (isinstance(record_every, int) and record_every >= 1):
             raise ConfigError(f"--record-every must be a positive integer, got {record_every}")
         changes["record_every"] = record_every
+    if overrides:
+        merged = {fmu: dict(values) for fmu, values in sc.parameters.items()}
+        for fmu, values in overrides.items():
+            if fmu not in sc.system.fmus:
+                raise ConfigError(f"--set {fmu}.*: the system has no FMU '{fmu}' ({', '.join(sc.system.fmus)})")
+            merged.setdefault(fmu, {}).update(values)
+        changes["parameters"] = merged
     sc = replace(sc, **changes)
     system = to_system(sc, catalog.resolver(sc.controller, build_dir), catalog.implied_parameters(sc.controller))
     return sc, Master(system)
@@ -57,15 +64,17 @@ def _sha256(path: Path) -> str:
 def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "results/nominal",
                  controller: str | None = None, step: float | None = None, scheme: str | None = None,
                  stop_time: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
-                 figures: bool = True, progress=None, record_every: int | None = None) -> RunOutput:
+                 figures: bool = True, progress=None, record_every: int | None = None,
+                 overrides: dict[str, dict] | None = None) -> RunOutput:
     """Run a scenario and write result.csv, metrics.json and the figures into out_dir."""
-    sc, master = prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every)
+    sc, master = prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every, overrides)
     if sc.stop_time - sc.start_time < sc.step * (1 - 1e-9):
         raise ConfigError(f"{sc.path}: stop time {sc.stop_time} s is shorter than one step ({sc.step} s)")
     result = master.run(sc.stop_time, sc.step, sc.scheme, sc.start_time, sc.record_every, progress)
     out_dir = Path(out_dir)
     metrics = run_metrics(result, sc.system.tracking, sc.system.commands)
     metrics.update(scenario=sc.name, scenario_file=str(sc.path), controller=sc.controller,
+                   parameters={c.name: c.parameters for c in master.system.components},
                    record_every=sc.record_every,
                    fmus={c.name: {"file": str(c.fmu), "sha256": _sha256(c.fmu)} for c in master.system.components},
                    host=platform.node(), python=platform.python_version(), log=result.log[-50:])

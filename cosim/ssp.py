@@ -101,16 +101,20 @@ def export_ssp(master: Master, out: Path | str, name: str, start_time: float, st
 
 
 def fmpy_parameter_set(master: Master):
-    """The system's parameter values as one FMPy ParameterSet ('fmu.var' names).
+    """The system's parameter values as one FMPy ParameterSet ('fmu.var' names), and those left out.
 
-    FMPy's `simulate_ssp` ignores the parameter bindings of the .ssd and takes them this way.
+    FMPy's `simulate_ssp` ignores the parameter bindings of the .ssd and takes them this way;
+    it cannot set String variables, so those are returned apart.
     """
     from fmpy.ssp.ssd import Parameter, ParameterSet
 
-    ps = ParameterSet(name="scenario")
+    ps, left_out = ParameterSet(name="scenario"), []
     for comp in master.system.components:
         for name, value in comp.parameters.items():
+            if isinstance(value, str):
+                left_out.append(f"{comp.name}.{name}")
+                continue
             p = Parameter(name=f"{comp.name}.{name}")
             p.type, p.value = _value(value)[0], value
             ps.parameters.append(p)
-    return ps
+    return ps, left_out

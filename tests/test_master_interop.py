@@ -76,7 +76,7 @@ def test_fmpy_simulate_ssp_runs_it_but_starts_from_zero_inputs(exported):
     from cosim.ssp import fmpy_parameter_set
 
     sc, master, ssp, ours = exported
-    res = simulate_ssp(str(ssp), stop_time=2.0, step_size=sc.step, parameter_set=fmpy_parameter_set(master))
+    res = simulate_ssp(str(ssp), stop_time=2.0, step_size=sc.step, parameter_set=fmpy_parameter_set(master)[0])
     assert len(res) in (2000, 2001)  # it advances time by repeated addition, so it may take one step more
     # simulate_ssp sets every input connector to 0.0 before the first step (no initial exchange), so the
     # controller's first sample is V = h = 0 and the plant's first step flies Phi = delta_e = 0. Our run
