@@ -35,6 +35,8 @@ class SacdController:
 
     def step(self, dt: float, V, h, gamma, theta, Q, V_ref, V_ref_dot, h_ref, h_ref_dot, h_ref_ddot):
         """Commands (Phi, delta_e) from the sample at the start of a frame of length dt."""
+        if not V > 0:
+            raise ValueError(f"measured V = {V} ft/s: the laws need a positive velocity")
         first = not self.started
         preset = first and bool(self.p.bumpless)
         self.wtw = w = self.rules.wtw((V, h, gamma, theta, Q))

@@ -75,8 +75,8 @@ def _libcosim(ssp: Path, seconds: float, step: float) -> float:
 
 
 def measure(scenario: str = "nominal", controller: str | None = None, seconds: float = 10.0, repeat: int = 3,
-            build_dir="build/fmus") -> dict[str, float]:
-    """Best-of-`repeat` µs per macro step for every contender (NaN where one cannot run)."""
+            build_dir="build/fmus") -> tuple[dict[str, float], dict[str, str]]:
+    """Best-of-`repeat` µs per macro step for every contender, and why those that could not run failed."""
     from .run import prepare
     from .ssp import export_ssp
 
@@ -92,13 +92,17 @@ def measure(scenario: str = "nominal", controller: str | None = None, seconds: f
             "(c) fmpy simulate_ssp": lambda: _simulate_ssp(ssp, master, seconds, step),
             "(d) libcosim (libcosimpy)": lambda: _libcosim(ssp, seconds, step),
         }
+        failures: dict[str, str] = {}
         for _ in range(repeat):
             for name, fn in contenders.items():
+                if name in failures:
+                    continue
                 try:
                     results.setdefault(name, []).append(fn())
-                except ImportError:
-                    results.setdefault(name, []).append(math.nan)
-    return {name: min(v) for name, v in results.items()}
+                except Exception as exc:  # a contender that cannot run this system is reported, not fatal
+                    failures[name] = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+                    results[name] = [math.nan]
+    return {name: min(v) for name, v in results.items()}, failures
 
 
 def main(args) -> int:
@@ -108,10 +112,11 @@ def main(args) -> int:
     sc, _ = prepare(args.scenario, controller=args.controller, build_dir=args.build_dir)
     print(f"benchmark: {sc.name} with {args.controller or sc.controller}, step {sc.step:g} s, "
           f"{args.seconds:g} simulated s, best of {args.repeat}")
-    figures = measure(args.scenario, args.controller, args.seconds, args.repeat, args.build_dir)
+    figures, failures = measure(args.scenario, args.controller, args.seconds, args.repeat, args.build_dir)
     floor = figures["(a) floor: bare FMI calls"]
     print(f"  {'contender':<38} {'us/step':>9} {'x floor':>8} {'RTF @ 1 kHz':>12}")
     for name, us in figures.items():
         rtf = 1e3 / us if us > 0 else math.nan
-        print(f"  {name:<38} {us:9.2f} {us / floor:8.2f} {rtf:12.1f}")
+        note = f"  failed: {failures[name]}" if name in failures else ""
+        print(f"  {name:<38} {us:9.2f} {us / floor:8.2f} {rtf:12.1f}{note}")
     return 0

@@ -189,3 +189,12 @@ def test_fmu_runs_in_a_clean_virtual_environment(sacd_fmu, tmp_path):
     assert out.returncode == 0, out.stdout + out.stderr
     _, phi, de, _, phi_t, de_t = out.stdout.split()
     assert abs(float(phi) - float(phi_t)) < 0.01 and abs(float(de) - float(de_t)) < 0.01
+
+
+def test_a_non_positive_velocity_discards_with_a_reason(sacd_fmu):
+    s = Slave(sacd_fmu, "sacd-v0")
+    s.fmu.exitInitializationMode()
+    s.set(**AT_TRIM)
+    s.set(V=0.0)
+    assert s.fmu.dll.fmi2DoStep(s.fmu.component, 0.0, 1e-3, 1) == 2
+    assert "the laws need a positive velocity" in s.log.last()
