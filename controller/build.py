@@ -18,7 +18,7 @@ from pathlib import Path
 HERE = Path(__file__).parent
 FMU_SCRIPTS = HERE / "fmus"
 LAW_MODULES = ("__init__.py", "contract.py", "reference.py", "lqr.py", "fuzzy.py", "critic.py",
-               "sacd_params.py", "sacd_velocity.py", "sacd_altitude.py", "sacd.py")
+               "sacd_params.py", "sacd_velocity.py", "sacd_altitude.py", "sacd.py", "fmu_support.py")
 IMPORT_LINE = "from controller import "
 
 
@@ -133,16 +133,20 @@ def lqr_design(plant_fmu: Path | str) -> dict:
             "theta_trim": point.alpha, "V_trim": point.V, "h_trim": point.h}
 
 
-def build_lqr(out_dir: Path | str, plant_fmu: Path | str) -> Path:
-    """LqrController.fmu in out_dir, its gains designed on plant_fmu's linearization at trim."""
-    out = Path(out_dir) / "LqrController.fmu"
+def _build_from_plant(fmu_name: str, script: str, baked_file: str, defaults, out_dir, plant_fmu) -> Path:
+    """A controller FMU whose baked defaults (a JSON resource) come from the plant FMU; rebuilt when either changes."""
+    out = Path(out_dir) / fmu_name
     plant_digest = hashlib.sha256(Path(plant_fmu).read_bytes()).hexdigest()
 
     def make():
-        design = lqr_design(plant_fmu)
-        _build("hfv_lqr_fmu.py", out, {"lqr_design.json": json.dumps(design, indent=1, sort_keys=True)})
+        _build(script, out, {baked_file: json.dumps(defaults(plant_fmu), indent=1, sort_keys=True)})
 
     return _stamped(out, laws_digest() + plant_digest, make)
+
+
+def build_lqr(out_dir: Path | str, plant_fmu: Path | str) -> Path:
+    """LqrController.fmu in out_dir, its gains designed on plant_fmu's linearization at trim."""
+    return _build_from_plant("LqrController.fmu", "hfv_lqr_fmu.py", "lqr_design.json", lqr_design, out_dir, plant_fmu)
 
 
 def sacd_defaults(plant_fmu: Path | str) -> dict:
@@ -158,14 +162,8 @@ def sacd_defaults(plant_fmu: Path | str) -> dict:
 
 def build_sacd(out_dir: Path | str, plant_fmu: Path | str) -> Path:
     """SacdController.fmu in out_dir, its trim inputs and effectiveness estimates from plant_fmu."""
-    out = Path(out_dir) / "SacdController.fmu"
-    plant_digest = hashlib.sha256(Path(plant_fmu).read_bytes()).hexdigest()
-
-    def make():
-        defaults = sacd_defaults(plant_fmu)
-        _build("hfv_sacd_fmu.py", out, {"sacd_defaults.json": json.dumps(defaults, indent=1, sort_keys=True)})
-
-    return _stamped(out, laws_digest() + plant_digest, make)
+    return _build_from_plant("SacdController.fmu", "hfv_sacd_fmu.py", "sacd_defaults.json", sacd_defaults,
+                             out_dir, plant_fmu)
 
 
 if __name__ == "__main__":  # python -m controller.build SCRIPT OUT EXTRA_JSON: what _build runs

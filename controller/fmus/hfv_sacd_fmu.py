@@ -1,13 +1,11 @@
 """SacdController.fmu: the SACD flight computer behind the controller contract (a thin pythonfmu wrapper)."""
 
-import json
 import math
-import os
 
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
-from controller import contract, sacd, sacd_params  # the builder bundles the laws under a unique name
+from controller import contract, fmu_support, sacd, sacd_params  # the builder bundles the laws under a unique name
 
 INTERNALS = {
     "Phi_s": "main part of the Phi command, before the effectiveness scaling",
@@ -22,34 +20,19 @@ INTERNALS = {
 }
 
 
-class SacdController(Fmi2Slave):
+class SacdController(fmu_support.ContractSlave):
     author = "hfv-cosim"
     description = ("Single-network adaptive critic (SACD) tracking controller of Bu and Qi (IEEE TFS 2022): "
                    "variant 'paper' (printed laws) or 'improved'")
+    baked_file = "sacd_defaults.json"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        baked = {}
-        path = os.path.join(self.resources or "", "sacd_defaults.json")
-        if os.path.exists(path):
-            with open(path) as f:
-                baked = json.load(f)
-        par = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
         kinds = {float: Real, int: Integer, str: String}
         for name, kind, default, doc in sacd_params.parameter_fields():
-            setattr(self, name, kind(baked.get(name, default)))
-            self.register_variable(kinds[kind](name, description=doc, **par))
-        for name in contract.CONTRACT_INPUTS:
-            setattr(self, name, 0.0)
-            self.register_variable(Real(name, causality=Fmi2Causality.input))
-        out = dict(causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
-        for name in contract.CONTRACT_OUTPUTS:
-            setattr(self, name, 0.0)
-            self.register_variable(Real(name, **out))
-        for name, doc in INTERNALS.items():
-            setattr(self, name, 0.0)
-            self.register_variable(Real(name, description=doc, **out))
-        self.law = None
+            setattr(self, name, kind(self.baked.get(name, default)))
+            self.register_variable(kinds[kind](name, description=doc, **fmu_support.PARAMETER))
+        self.register_contract(INTERNALS)
 
     def exit_initialization_mode(self):
         values = {name: getattr(self, name) for name, *_ in sacd_params.parameter_fields()}
@@ -87,14 +70,3 @@ class SacdController(Fmi2Slave):
         # except the command parts, which belong to this sample.
         self._publish()
         return True
-
-    def _get_fmu_state(self):
-        state = super()._get_fmu_state()
-        state["_law_state"] = self.law.state() if self.law else None
-        return state
-
-    def _set_fmu_state(self, state):
-        law_state = state.pop("_law_state", None)
-        super()._set_fmu_state(state)
-        if self.law and law_state is not None:
-            self.law.set_state(law_state)
