@@ -18,7 +18,8 @@ from pathlib import Path
 HERE = Path(__file__).parent
 FMU_SCRIPTS = HERE / "fmus"
 LAW_MODULES = ("__init__.py", "contract.py", "reference.py", "lqr.py", "fuzzy.py", "critic.py",
-               "sacd_params.py", "sacd_velocity.py", "sacd_altitude.py", "sacd.py", "fmu_support.py")
+               "sacd_params.py", "sacd_velocity.py", "sacd_altitude.py", "sacd.py", "fmu_support.py",
+               "rbf.py", "nbc_params.py", "nbc.py")
 IMPORT_LINE = "from controller import "
 
 
@@ -171,3 +172,22 @@ if __name__ == "__main__":  # python -m controller.build SCRIPT OUT EXTRA_JSON: 
         _build_here(sys.argv[1], Path(sys.argv[2]), json.loads(Path(sys.argv[3]).read_text()))
     except ControllerBuildError as exc:
         sys.exit(str(exc))
+
+
+def nbc_defaults(plant_fmu: Path | str) -> dict:
+    """The NBC parameters taken from the plant at build time: the trim inputs and the actuator limits."""
+    from fmpy import read_model_description
+
+    from .nbc_params import NOT_USED
+
+    start = {v.name: float(v.start) for v in read_model_description(str(plant_fmu)).modelVariables
+             if v.start is not None}
+    defaults = {k: v for k, v in sacd_defaults(plant_fmu).items() if k not in NOT_USED}
+    defaults.update({k: start[k] for k in ("Phi_min", "Phi_max", "delta_e_min", "delta_e_max")})
+    return defaults
+
+
+def build_nbc(out_dir: Path | str, plant_fmu: Path | str) -> Path:
+    """NbcController.fmu in out_dir, its trim inputs and actuator limits from plant_fmu."""
+    return _build_from_plant("NbcController.fmu", "hfv_nbc_fmu.py", "nbc_defaults.json", nbc_defaults,
+                             out_dir, plant_fmu)

@@ -16,6 +16,24 @@ from .sacd_params import SacdParameters
 from .sacd_velocity import leaky
 
 
+def desired_flight_path(p: SacdParameters, int_h: float, gamma_f: float, h, V, gamma, h_ref, h_ref_dot,
+                        h_ref_ddot, V_ref_dot, first: bool):
+    """(e_h, gamma_d, gamma_d', gamma_f): the flight path the altitude error asks for (39) and its rate.
+
+    gamma_f is the state of the gamma_d' filter (gamma_d_dot = filter); it starts at gamma_d.
+    """
+    e_h = h - h_ref
+    u = (-p.kh1 * e_h - p.kh2 * int_h + h_ref_dot) / V
+    u = max(-0.999, min(0.999, u))  # arcsin's domain; |gamma_d| < 87 deg
+    gamma_d = math.asin(u)
+    if p.gamma_d_dot == "analytic":
+        du = (-p.kh1 * (V * math.sin(gamma) - h_ref_dot) - p.kh2 * e_h + h_ref_ddot) / V - u * V_ref_dot / V
+        return e_h, gamma_d, du / math.sqrt(1.0 - u * u), gamma_f
+    if first:
+        gamma_f = gamma_d
+    return e_h, gamma_d, (gamma_d - gamma_f) / p.tau_gd, gamma_f
+
+
 class AltitudeLaw:
     """delta_e from h, gamma, theta, Q and the altitude reference."""
 
@@ -33,19 +51,8 @@ class AltitudeLaw:
         self.lam = [0.0, 0.0, 0.0]
 
     def _gamma_d(self, h, V, gamma, h_ref, h_ref_dot, h_ref_ddot, V_ref_dot, first: bool):
-        p = self.p
-        e_h = h - h_ref
-        u = (-p.kh1 * e_h - p.kh2 * self.int_h + h_ref_dot) / V
-        u = max(-0.999, min(0.999, u))  # arcsin's domain; |gamma_d| < 87 deg
-        gamma_d = math.asin(u)
-        if p.gamma_d_dot == "analytic":
-            du = ((-p.kh1 * (V * math.sin(gamma) - h_ref_dot) - p.kh2 * e_h + h_ref_ddot) / V
-                  - u * V_ref_dot / V)
-            gamma_d_dot = du / math.sqrt(1.0 - u * u)
-        else:
-            if first:
-                self.gamma_f = gamma_d
-            gamma_d_dot = (gamma_d - self.gamma_f) / p.tau_gd
+        e_h, gamma_d, gamma_d_dot, self.gamma_f = desired_flight_path(
+            self.p, self.int_h, self.gamma_f, h, V, gamma, h_ref, h_ref_dot, h_ref_ddot, V_ref_dot, first)
         return e_h, gamma_d, gamma_d_dot
 
     def command(self, h, V, gamma, theta, Q, h_ref, h_ref_dot, h_ref_ddot, V_ref_dot, wtw,

@@ -120,7 +120,11 @@ class SacdParameters:
                 raise ValueError(f"SACD parameter fz_{axis}_n must be at least 1")
 
 
+def _field_row(f):
+    kind = f.type if isinstance(f.type, type) else {"float": float, "int": int, "str": str}[f.type]
+    return f.name, kind, f.default, f.metadata["doc"]
+
+
 def parameter_fields():
     """(name, type, default, description) of every parameter, in declaration order."""
-    return [(f.name, f.type if isinstance(f.type, type) else {"float": float, "int": int, "str": str}[f.type],
-             f.default, f.metadata["doc"]) for f in fields(SacdParameters)]
+    return [_field_row(f) for f in fields(SacdParameters)]

@@ -14,6 +14,7 @@ DEFAULT_BUILD_DIR = Path("build/fmus")
 CONTROLLERS = {
     "sacd": "SACD controller of Bu and Qi (2022), the printed laws (variant 'paper')",
     "sacd-improved": "SACD controller, variant 'improved' (sign-correct critics, control-effectiveness scaling)",
+    "nbc": "neural back-stepping baseline of the paper's comparison (RBF networks, auxiliary error compensation)",
     "lqr": "LQR tracking controller with integral action, gains from the plant's linearization at trim",
 }
 DEFAULT_CONTROLLER = "sacd"
@@ -44,6 +45,10 @@ def controller(name_or_file: str, build_dir: Path | str = DEFAULT_BUILD_DIR) -> 
         from controller.build import build_lqr
 
         return build_lqr(build_dir, plant(build_dir))
+    if name_or_file == "nbc":
+        from controller.build import build_nbc
+
+        return build_nbc(build_dir, plant(build_dir))
     if name_or_file in ("sacd", "sacd-improved"):
         from controller.build import build_sacd
 
