@@ -1,4 +1,4 @@
-"""Cost of one flight-computer step: the laws alone, through the FMU, and in the master, SACD beside LQR.
+"""Cost of one flight-computer step: the laws alone, through the FMU, and in the master: SACD, NBC, LQR.
 
     python benchmarks/bench_controllers.py [--seconds 5]
 
@@ -15,6 +15,8 @@ import numpy as np
 
 from controller.contract import CONTRACT_INPUTS, CONTRACT_OUTPUTS
 from controller.lqr import LqrLaw
+from controller.nbc import NbcController
+from controller.nbc_params import NbcParameters
 from controller.sacd import SacdController
 from controller.sacd_params import SacdParameters
 from cosim.run import prepare
@@ -45,7 +47,10 @@ def law_alone(name: str) -> float:
         s = SAMPLE
         return best(lambda: law.step(1e-3, s["V"], s["h"], s["gamma"], s["theta"], s["Q"], s["V_ref"], s["h_ref"],
                                      s["h_ref_dot"]), 20000)
-    law = SacdController(SacdParameters(variant="improved" if name == "sacd-improved" else "paper"))
+    if name == "nbc":
+        law = NbcController(NbcParameters())
+    else:
+        law = SacdController(SacdParameters(variant="improved" if name == "sacd-improved" else "paper"))
     return best(lambda: law.step(1e-3, *args), 20000)
 
 
@@ -75,10 +80,14 @@ def through_fmu(name: str) -> float:
             g.close()
 
 
-def in_master(name: str, seconds: float) -> float:
+def in_master(name: str, seconds: float, repeat: int = 3) -> float:
+    """Best of `repeat` runs of the nominal system, µs per macro step."""
     sc, master = prepare("nominal", controller=name)
-    r = master.run(seconds, sc.step, "gauss-seidel", record_every=10)
-    return 1e6 * r.loop_time / r.steps
+    times = []
+    for _ in range(repeat):
+        r = master.run(seconds, sc.step, "gauss-seidel", record_every=10)
+        times.append(1e6 * r.loop_time / r.steps)
+    return min(times)
 
 
 def main() -> None:
@@ -86,7 +95,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=5.0)
     args = ap.parse_args()
     print(f"{'controller':<15} {'law alone':>10} {'FMU step':>10} {'master step':>12} {'frame left @1kHz':>17}")
-    for name in ("sacd", "sacd-improved", "lqr"):
+    for name in ("sacd", "sacd-improved", "nbc", "lqr"):
         a, b, c = law_alone(name), through_fmu(name), in_master(name, args.seconds)
         print(f"{name:<15} {a:8.2f}us {b:8.2f}us {c:10.2f}us {100 * (1 - b / 1000):15.1f}%", flush=True)
     print("(FMU step: setReal of the 10 contract inputs, doStep, getReal of Phi and delta_e; master step: the "

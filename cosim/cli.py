@@ -157,6 +157,83 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare
+    from .progress import ProgressBar
+
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    out = Path(args.out or f"results/compare-{Path(args.scenario).stem}")
+    bar = ProgressBar("compare")
+    try:
+        entries = compare(args.scenario, controllers, out, step=args.step, scheme=args.scheme,
+                          stop_time=args.stop_time, jobs=args.jobs, timeout=args.timeout,
+                          build_dir=args.build_dir, progress=bar)
+    finally:
+        bar.close()
+    print((out / "comparison.md").read_text())
+    failed = [e for e in entries if e.status != "ok"]
+    for e in failed:
+        print(f"hfv-cosim: {e.label}: {e.status}: {e.metrics.get('reason', '')}".splitlines()[0], file=sys.stderr)
+    print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'} and the overlay figures")
+    return 0
+
+
+def cmd_check_controller(args: argparse.Namespace) -> int:
+    from .contract_check import violations
+    from .scenario import load_system
+
+    system = load_system(args.system)
+    contract = system.contracts.get(args.role)
+    if contract is None:
+        raise CliError(f"{args.system}: no [contract.{args.role}]")
+    found = violations(args.fmu, contract)
+    if not found:
+        print(f"{Path(args.fmu).name} obeys the {args.role} contract of {args.system} "
+              f"(inputs {' '.join(contract.inputs)}; outputs {' '.join(contract.outputs)})")
+        return 0
+    print(f"{Path(args.fmu).name} breaks the {args.role} contract of {args.system} ({len(found)} violations):")
+    for v in found:
+        print(f"  {v}")
+    return 1
+
+
+def cmd_gate(args: argparse.Namespace) -> int:
+    from .gate import cases, write_junit
+    from .run import run_scenario
+
+    bounds = {}
+    if args.max_V_err is not None:
+        bounds["V"] = args.max_V_err
+    if args.max_h_err is not None:
+        bounds["h"] = args.max_h_err
+    for item in args.max_err or []:
+        name, sep, value = item.partition("=")
+        try:
+            bounds[name] = float(value)
+        except ValueError:
+            raise CliError(f"--max-err expects NAME=NUMBER, got '{item}'") from None
+    if not bounds:
+        raise CliError("gate needs at least one bound (--max-V-err, --max-h-err or --max-err NAME=X)")
+    for name, value in bounds.items():
+        if not (math.isfinite(value) and value >= 0):
+            raise CliError(f"the bound on {name}~ must be a non-negative number, got {value}")
+    out_dir = Path(args.out or f"results/gate-{Path(args.controller).stem}-{Path(args.scenario).stem}")
+    out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step, scheme=args.scheme,
+                       build_dir=args.build_dir, figures=False)
+    unknown = [n for n in bounds if f"{n}_err_min" not in out.metrics]
+    if unknown:
+        raise CliError(f"the scenario tracks no signal named {', '.join(unknown)}")
+    all_cases = cases(out.metrics, bounds)
+    suite = f"gate {Path(args.controller).stem} on {Path(args.scenario).stem}"
+    if args.junit:
+        write_junit(args.junit, suite, all_cases)
+    for c in all_cases:
+        print(f"  {'PASS' if c.passed else 'FAIL'}  {c.name}: {c.message}".splitlines()[0])
+    passed = all(c.passed for c in all_cases)
+    print(f"{suite}: {'passed' if passed else 'FAILED'}")
+    return 0 if passed else 1
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import main as bench_main
 
@@ -192,6 +269,41 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="the .ssp file to write")
     p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
     p.set_defaults(func=cmd_export_ssp)
+
+    p = sub.add_parser("compare", help="run several controllers on one scenario, each in its own process")
+    p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
+    p.add_argument("--controllers", default="sacd,nbc,lqr", help="comma-separated names or FMU paths "
+                   "(default sacd,nbc,lqr)")
+    p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
+    p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
+    p.add_argument("--stop-time", type=float, help="end time in s (default: the scenario's)")
+    p.add_argument("--jobs", type=int, default=1, help="runs at the same time (default 1)")
+    p.add_argument("--timeout", type=float, help="seconds after which a run counts as hung")
+    p.add_argument("--out", help="output directory (default results/compare-SCENARIO)")
+    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"),
+                   help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("check-controller", help="does an FMU obey the controller contract? lists every violation")
+    p.add_argument("fmu", help="the FMU to check")
+    p.add_argument("--system", default=str(Path(__file__).resolve().parent.parent / "scenarios" / "hfv-system.toml"),
+                   help="system file whose contract applies (default scenarios/hfv-system.toml)")
+    p.add_argument("--role", default="controller", help="which contract of the system file (default controller)")
+    p.set_defaults(func=cmd_check_controller)
+
+    p = sub.add_parser("gate", help="run a scenario; exit 0 only if the error bounds hold (JUnit XML for CI)")
+    p.add_argument("--controller", required=True, help="controller name or FMU")
+    p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
+    p.add_argument("--max-V-err", dest="max_V_err", type=float, help="bound on max |V - V_ref|")
+    p.add_argument("--max-h-err", dest="max_h_err", type=float, help="bound on max |h - h_ref|")
+    p.add_argument("--max-err", action="append", metavar="NAME=X", help="bound on any tracked signal")
+    p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
+    p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
+    p.add_argument("--junit", help="write a JUnit XML report here")
+    p.add_argument("--out", help="where the run's files go (default results/gate-CONTROLLER-SCENARIO)")
+    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"),
+                   help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
+    p.set_defaults(func=cmd_gate)
 
     p = sub.add_parser("bench", help="us per macro step: bare FMI calls, this master, FMPy's simulate_ssp, libcosim")
     p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")

@@ -31,12 +31,20 @@ def tracking(result: RunResult, name: str, signal: str, reference: str) -> dict[
 
 
 def command_use(result: RunResult, name: str, command: str, applied: str) -> dict[str, float]:
-    """Range of a command and the time the plant's limits cut it (applied != commanded)."""
+    """Range of a command, its effort and the time the plant's limits cut it (applied != commanded).
+
+    Effort: RMS deviation from the first command (trim) and total variation (sum of |change|
+    between records, which shows chatter).
+    """
     u, ua, t = result.series(command), result.series(applied), result.time
     if len(u) == 0:
-        return {f"{name}_min": math.nan, f"{name}_max": math.nan, f"{name}_saturated_time": math.nan}
+        return {f"{name}_{k}": math.nan for k in ("min", "max", "rms_dev", "variation", "saturated_time")}
     cut = (np.abs(u - ua) > 1e-9 * (1.0 + np.abs(u))).astype(float)
+    span = t[-1] - t[0] if len(t) > 1 else 0.0
+    dev = u - u[0]
     return {f"{name}_min": float(np.min(u)), f"{name}_max": float(np.max(u)),
+            f"{name}_rms_dev": math.sqrt(_integral(dev * dev, t) / span) if span > 0 else 0.0,
+            f"{name}_variation": float(np.sum(np.abs(np.diff(u)))),
             f"{name}_saturated_time": _integral(cut, t)}
 
 

@@ -70,6 +70,8 @@ class Scenario:
     record_every: int
     start_time: float = 0.0
     parameters: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # Published results to compare against: {label: {tracking name: (min, max)}}.
+    published: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
 
 
 def _load_toml(path: Path) -> dict:
@@ -221,10 +223,21 @@ def load_scenario(name_or_file: str) -> Scenario:
         parameters[fmu] = {k: values.get(k, (float, int, bool, str), expect="a number, boolean or string")
                            for k in values.data}
     pt.finish()
+    pub = r.table("published")
+    published = {}
+    for label in pub.data:
+        entry = pub.table(label)
+        published[label] = {}
+        for name in entry.data:
+            pair = entry.get(name, list, expect="a [min, max] pair")
+            if not (len(pair) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in pair)):
+                raise ConfigError(f"{path}: 'published.{label}.{name}' must be a [min, max] pair, got {pair!r}")
+            published[label][name] = (float(pair[0]), float(pair[1]))
+    pub.finish()
     r.finish()
     return Scenario(path=path, name=path.stem, description=description, system=system, controller=controller,
                     stop_time=stop, step=step, scheme=scheme, record_every=every, start_time=start,
-                    parameters=parameters)
+                    parameters=parameters, published=published)
 
 
 def to_system(scenario: Scenario, resolve: Callable[[str, str], Path],

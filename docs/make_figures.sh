@@ -7,3 +7,6 @@ for c in sacd sacd-improved lqr; do
   mkdir -p "docs/figures/$c"
   cp build/docs/$c/*.png build/docs/$c/metrics.json "docs/figures/$c/"
 done
+hfv-cosim compare --scenario nominal --controllers sacd,nbc,lqr --jobs 2 --out build/docs/compare > /dev/null
+mkdir -p docs/figures/compare
+cp build/docs/compare/*.png build/docs/compare/comparison.md build/docs/compare/comparison.csv docs/figures/compare/

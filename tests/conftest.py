@@ -136,3 +136,19 @@ def nominal_runs(build_dir, tmp_path_factory):
         out = tmp_path_factory.mktemp(f"nominal-{scheme}")
         runs[scheme] = (run_scenario("nominal", out, controller="lqr", scheme=scheme, build_dir=build_dir), out)
     return runs
+
+
+@pytest.fixture(scope="session")
+def test_fmu(tmp_path_factory):
+    """Build one of the test controller FMUs in tests/fmus/ (by script stem), once per session."""
+    from pythonfmu.builder import FmuBuilder
+
+    built: dict[str, Path] = {}
+
+    def make(stem: str) -> Path:
+        if stem not in built:
+            built[stem] = FmuBuilder.build_FMU(Path(__file__).parent / "fmus" / f"{stem}.py",
+                                               dest=tmp_path_factory.mktemp(stem))
+        return built[stem]
+
+    return make

@@ -82,11 +82,8 @@ def test_connection_into_an_output_is_refused(cli_env, capsys):
 
 
 @pytest.fixture(scope="module")
-def half_controller(tmp_path_factory) -> Path:
-    from pythonfmu.builder import FmuBuilder
-
-    return FmuBuilder.build_FMU(Path(__file__).parent / "fmus" / "hfv_test_half_controller.py",
-                                dest=tmp_path_factory.mktemp("half"))
+def half_controller(test_fmu) -> Path:
+    return test_fmu("hfv_test_half_controller")
 
 
 def test_controller_missing_delta_e(cli_env, capsys, half_controller):

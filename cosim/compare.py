@@ -1,0 +1,207 @@
+"""`hfv-cosim compare`: several controllers on the same plant, scenario and master, side by side.
+
+Each controller runs in its own process (`hfv-cosim run`), so a crash, a hang or a
+module clash in one cannot touch the others; each leaves its own result.csv and
+metrics.json. The comparison reads those back and writes comparison.csv,
+comparison.md (a Table-I-style table, with the scenario's published results beside)
+and overlay figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .master import ConfigError
+from .results import atomic_file
+from .scenario import load_scenario
+
+COLUMNS = ("controller", "status", "reason", "{t}_err_min", "{t}_err_max", "iae_{t}", "rms_{t}",
+           "{c}_rms_dev", "{c}_variation", "{c}_saturated_time", "us_per_step", "real_time_factor")
+
+
+@dataclass
+class Entry:
+    """One controller's run: its label, where it ran, and its metrics (or why there are none)."""
+
+    label: str
+    controller: str
+    out_dir: Path
+    metrics: dict
+    returncode: int
+
+    @property
+    def status(self) -> str:
+        return self.metrics.get("status", "crashed")
+
+
+def _label(controller: str, taken: set[str]) -> str:
+    base = Path(controller).stem if controller.endswith(".fmu") else controller
+    label, k = base, 2
+    while label in taken:
+        label, k = f"{base}-{k}", k + 1
+    taken.add(label)
+    return label
+
+
+def _run_one(label: str, controller: str, scenario: str, out_dir: Path, extra: list[str], timeout: float | None,
+             build_dir: str) -> Entry:
+    cmd = [sys.executable, "-m", "cosim.cli", "run", "--scenario", scenario, "--controller", controller,
+           "--out", str(out_dir), "--build-dir", build_dir, *extra]
+    env = dict(os.environ, HFV_COSIM_BUILD_DIR=build_dir)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+        code, err = proc.returncode, proc.stderr.strip().splitlines()
+    except subprocess.TimeoutExpired:
+        return Entry(label, controller, out_dir, {"status": "timeout", "reason": f"no result after {timeout:g} s"}, -1)
+    metrics_file = out_dir / "metrics.json"
+    if code in (0, 1) and metrics_file.exists():
+        return Entry(label, controller, out_dir, json.loads(metrics_file.read_text()), code)
+    if code < 0:
+        reason = f"the run's process died of signal {-code}"
+    else:
+        reason = err[-1] if err else f"exit code {code}"
+    return Entry(label, controller, out_dir, {"status": "crashed" if code < 0 else "error", "reason": reason}, code)
+
+
+def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: float | None = None,
+            scheme: str | None = None, stop_time: float | None = None, jobs: int = 1,
+            timeout: float | None = None, build_dir: str = "build/fmus", progress=None) -> list[Entry]:
+    """Run every controller on the scenario in its own process and write the comparison into out_dir."""
+    sc = load_scenario(scenario)  # fail early, in this process, on a bad scenario
+    if not controllers:
+        raise ConfigError("compare needs at least one controller")
+    out_dir = Path(out_dir)
+    extra = []
+    for flag, value in (("--step", step), ("--scheme", scheme), ("--stop-time", stop_time)):
+        if value is not None:
+            extra += [flag, str(value)]
+    taken: set[str] = set()
+    plan = [(_label(c, taken), c) for c in controllers]
+    # Build the shared FMUs once, here, rather than racing in every run.
+    from . import catalog
+
+    for _, c in plan:
+        if not c.endswith(".fmu") and c in catalog.CONTROLLERS:
+            catalog.controller(c, build_dir)
+    catalog.reference(build_dir)
+
+    entries: list[Entry] = []
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        futures = [pool.submit(_run_one, label, c, str(sc.path), out_dir / "runs" / label, extra, timeout, build_dir)
+                   for label, c in plan]
+        for i, fut in enumerate(futures):
+            entries.append(fut.result())
+            if progress:
+                progress(i + 1, len(futures))
+    write_comparison(sc, entries, out_dir)
+    return entries
+
+
+def _row(entry: Entry, trackings, commands) -> dict:
+    m = entry.metrics
+    row = {"controller": entry.label, "status": entry.status, "reason": m.get("reason", "")}
+    for key in COLUMNS[3:]:
+        names = [t.name for t in trackings] if "{t}" in key else [c.name for c in commands] if "{c}" in key else [None]
+        for n in names:
+            k = key.format(t=n, c=n)
+            row[k] = m.get(k, math.nan)
+    return row
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "" if math.isnan(v) else f"{v:.4g}"
+    return str(v)
+
+
+def write_comparison(sc, entries: list[Entry], out_dir: Path) -> list[Path]:
+    """comparison.csv, comparison.md and the overlay figures of the runs that left results."""
+    trackings, commands = sc.system.tracking, sc.system.commands
+    rows = [_row(e, trackings, commands) for e in entries]
+    keys = list(rows[0]) if rows else []
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    w.writerows(rows)
+    with atomic_file(out_dir / "comparison.csv") as f:
+        f.write(buf.getvalue())
+    lines = [f"# {sc.name}: controllers side by side", "",
+             f"{sc.description}. Step {sc.step:g} s (unless overridden), scheme {sc.scheme}, same plant and master "
+             "for every controller; each ran in its own process.", ""]
+    head = ["controller", "status"] + [f"{t.name}~ [{t.unit}]" for t in trackings] + \
+           [f"int abs({t.name}~)" for t in trackings] + [f"RMS {t.name}~" for t in trackings] + \
+           [f"{c.name} RMS dev." for c in commands] + [f"{c.name} sat. [s]" for c in commands] + ["µs/step"]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, bounds in sc.published.items():
+        cells = [label, "published"] + [f"{bounds[t.name][0]:g} .. {bounds[t.name][1]:g}" if t.name in bounds else ""
+                                        for t in trackings]
+        lines.append("| " + " | ".join(cells + [""] * (len(head) - len(cells))) + " |")
+    for e, r in zip(entries, rows):
+        status = r["status"] if r["status"] == "ok" else f"{r['status']}: {r['reason']}".replace("|", "/")[:120]
+        cells = [e.label, status]
+        cells += [f"{_fmt(r[f'{t.name}_err_min'])} .. {_fmt(r[f'{t.name}_err_max'])}" for t in trackings]
+        cells += [_fmt(r[f"iae_{t.name}"]) for t in trackings] + [_fmt(r[f"rms_{t.name}"]) for t in trackings]
+        cells += [_fmt(r[f"{c.name}_rms_dev"]) for c in commands] + [_fmt(r[f"{c.name}_saturated_time"]) for c in commands]
+        cells += [_fmt(r["us_per_step"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Figures: " + ", ".join(f"`{p.name}`" for p in _overlays(sc, entries, out_dir)), ""]
+    with atomic_file(out_dir / "comparison.md") as f:
+        f.write("\n".join(lines))
+    return [out_dir / "comparison.csv", out_dir / "comparison.md"]
+
+
+def _overlays(sc, entries: list[Entry], out_dir: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fmpy.util import read_csv
+
+    data = {}
+    for e in entries:
+        f = e.out_dir / "result.csv"
+        if f.exists():
+            try:
+                data[e.label] = read_csv(str(f))
+            except Exception:
+                continue  # a run that left no readable series is in the table, not in the figures
+    written = []
+    panels = [(f"error_{t.name}.png", f"{t.name} - {t.name}_ref [{t.unit}]", t.signal, t.reference, False)
+              for t in sc.system.tracking]
+    panels += [(f"iae_{t.name}.png", f"int abs({t.name} - {t.name}_ref) dt", t.signal, t.reference, True)
+               for t in sc.system.tracking]
+    panels += [(f"command_{c.name}.png", f"{c.name} [{c.display_unit or c.unit}]", c.applied, None, False)
+               for c in sc.system.commands]
+    scale = {c.applied: c.display_scale for c in sc.system.commands}
+    for name, ylabel, a, b, cumulative in panels:
+        fig, ax = plt.subplots(figsize=(7.5, 3.4))
+        for label, d in data.items():
+            if a not in d.dtype.names or (b and b not in d.dtype.names):
+                continue
+            y = d[a] - d[b] if b else d[a] * scale.get(a, 1.0)
+            if cumulative:
+                y = np.concatenate([[0.0], np.cumsum(0.5 * (np.abs(y[1:]) + np.abs(y[:-1])) * np.diff(d["time"]))])
+            ax.plot(d["time"], y, lw=1.1, label=label)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title(f"{sc.name}: {ylabel}", fontsize=10)
+        fig.tight_layout()
+        with atomic_file(out_dir / name, "wb") as f:
+            fig.savefig(f, format="png", dpi=110)
+        plt.close(fig)
+        written.append(out_dir / name)
+    return written

@@ -1,0 +1,53 @@
+"""`hfv-cosim check-controller`: does an FMU obey the controller contract? Every violation, listed.
+
+The contract is the one the system file states ([contract.controller] of
+scenarios/hfv-system.toml by default): FMI 2.0, co-simulation, and every
+contract input and output present as a Real with that causality.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+from .master import Contract
+
+
+def violations(fmu: Path | str, contract: Contract) -> list[str]:
+    """What keeps the FMU from serving as the controller; [] when it obeys the contract."""
+    from fmpy import read_model_description
+
+    fmu = Path(fmu)
+    if not fmu.is_file():
+        return [f"{fmu}: no such file"]
+    if not zipfile.is_zipfile(fmu):
+        return [f"{fmu.name}: not an FMU (not a zip archive)"]
+    with zipfile.ZipFile(fmu) as z:
+        if "modelDescription.xml" not in z.namelist():
+            return [f"{fmu.name}: not an FMU (no modelDescription.xml in the archive)"]
+    try:
+        md = read_model_description(str(fmu), validate=False)
+    except Exception as exc:
+        return [f"{fmu.name}: modelDescription.xml cannot be read: {str(exc).splitlines()[0] if str(exc) else exc}"]
+    found = []
+    if md.fmiVersion != "2.0":
+        found.append(f"fmiVersion is {md.fmiVersion}, the master needs 2.0")
+    if md.coSimulation is None:
+        found.append("no CoSimulation interface (model exchange only?)")
+    else:
+        ident = md.coSimulation.modelIdentifier
+        with zipfile.ZipFile(fmu) as z:
+            if f"binaries/linux64/{ident}.so" not in z.namelist():
+                found.append(f"no binary for this platform (binaries/linux64/{ident}.so)")
+    variables = {v.name: v for v in md.modelVariables}
+    for role, names in (("input", contract.inputs), ("output", contract.outputs)):
+        for name in names:
+            v = variables.get(name)
+            if v is None:
+                found.append(f"{role} '{name}' is missing")
+                continue
+            if v.causality != role:
+                found.append(f"'{name}' has causality {v.causality}, the contract needs {role}")
+            if v.type != "Real":
+                found.append(f"'{name}' has type {v.type}, the contract needs Real")
+    return [f"{fmu.name}: {f}" for f in found]

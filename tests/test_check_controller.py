@@ -1,0 +1,69 @@
+"""hfv-cosim check-controller: a valid FMU passes; each way of breaking the contract is named."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+import zipfile
+
+import pytest
+
+from cosim.cli import main
+
+
+def check(capsys, path) -> tuple[int, str]:
+    code = main(["check-controller", str(path)])
+    return code, capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["lqr_fmu", "sacd_fmu"])
+def test_bundled_controllers_obey_the_contract(name, request, capsys):
+    code, out = check(capsys, request.getfixturevalue(name))
+    assert code == 0 and "obeys the controller contract" in out
+
+
+def test_missing_output(test_fmu, capsys):
+    code, out = check(capsys, test_fmu("hfv_test_half_controller"))
+    assert code == 1 and "(1 violations)" in out and "output 'delta_e' is missing" in out
+
+
+def test_wrong_causalities_and_missing_variables_are_all_listed(reference_fmu, capsys):
+    code, out = check(capsys, reference_fmu)
+    assert code == 1
+    assert "'V_ref' has causality output, the contract needs input" in out
+    assert "input 'V' is missing" in out and "output 'Phi' is missing" in out
+    assert "(12 violations)" in out
+
+
+def test_model_exchange_only(plant_fmu, tmp_path, capsys):
+    me_only = tmp_path / "MeOnly.fmu"
+    with zipfile.ZipFile(plant_fmu) as src, zipfile.ZipFile(me_only, "w") as dst:
+        for item in src.namelist():
+            data = src.read(item)
+            if item == "modelDescription.xml":
+                root = ET.fromstring(data)
+                root.remove(root.find("CoSimulation"))
+                data = ET.tostring(root, xml_declaration=True, encoding="UTF-8")
+            dst.writestr(item, data)
+    code, out = check(capsys, me_only)
+    assert code == 1 and "no CoSimulation interface" in out
+    assert "input 'V_ref' is missing" in out  # the plant has none of the controller's variables either
+
+
+def test_not_an_fmu_at_all(tmp_path, capsys):
+    bogus = tmp_path / "notes.fmu"
+    bogus.write_text("just text")
+    code, out = check(capsys, bogus)
+    assert code == 1 and "not an FMU (not a zip archive)" in out
+
+
+def test_zip_without_model_description(tmp_path, capsys):
+    empty = tmp_path / "Empty.fmu"
+    with zipfile.ZipFile(empty, "w") as z:
+        z.writestr("binaries/linux64/Empty.so", b"")
+    code, out = check(capsys, empty)
+    assert code == 1 and "no modelDescription.xml in the archive" in out
+
+
+def test_missing_file(tmp_path, capsys):
+    code, out = check(capsys, tmp_path / "nothing.fmu")
+    assert code == 1 and "no such file" in out
