@@ -140,15 +140,24 @@ def nominal_runs(build_dir, tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def test_fmu(tmp_path_factory):
-    """Build one of the test controller FMUs in tests/fmus/ (by script stem), once per session."""
-    from pythonfmu.builder import FmuBuilder
+    """Build one of the test controller FMUs in tests/fmus/ (by script stem), once per session.
+
+    In a fresh interpreter: after Python FMUs ran in this one, `import pythonfmu` finds the copy
+    bundled in an FMU, which lacks the binaries the builder packs.
+    """
+    import subprocess
+    import sys
 
     built: dict[str, Path] = {}
 
     def make(stem: str) -> Path:
         if stem not in built:
-            built[stem] = FmuBuilder.build_FMU(Path(__file__).parent / "fmus" / f"{stem}.py",
-                                               dest=tmp_path_factory.mktemp(stem))
+            dest = tmp_path_factory.mktemp(stem)
+            subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                            str(Path(__file__).parent / "fmus" / f"{stem}.py"), "--dest", str(dest)],
+                           check=True, capture_output=True)
+            (fmu,) = dest.glob("*.fmu")
+            built[stem] = fmu
         return built[stem]
 
     return make
