@@ -126,7 +126,8 @@ class TrimPoint:
 
     @property
     def x(self) -> np.ndarray:
-        return np.array([self.V, self.h, 0.0, self.alpha, 0.0, self.eta1, 0.0, self.eta2, 0.0])
+        """The state vector (order of STATES); the actuators sit at the trim inputs."""
+        return _state(self.V, self.h, self.alpha, self.eta1, self.eta2, self.Phi, self.delta_e)
 
     @property
     def u(self) -> np.ndarray:
@@ -147,6 +148,12 @@ class TrimPoint:
 _TRIM_EQUATIONS = [STATES.index(s) for s in ("V", "gamma", "Q", "eta1_dot", "eta2_dot")]
 
 
+def _state(V, h, alpha, eta1, eta2, Phi, delta_e) -> np.ndarray:
+    """Level flight (gamma = Q = 0, theta = alpha, no bending rates) as a state vector."""
+    values = {"V": V, "h": h, "theta": alpha, "eta1": eta1, "eta2": eta2, "Phi_act": Phi, "delta_e_act": delta_e}
+    return np.array([values.get(s, 0.0) for s in STATES])
+
+
 def trim(fmu: Path | str, V: float = 7700.0, h: float = 85000.0,
          parameters: dict[str, float] | None = None, tol: float = 1e-12,
          max_iterations: int = 50) -> TrimPoint:
@@ -165,7 +172,7 @@ def trim(fmu: Path | str, V: float = 7700.0, h: float = 85000.0,
 
         def unpack(z):
             alpha, phi, de, e1, e2 = z
-            return np.array([V, h, 0.0, alpha, 0.0, e1, 0.0, e2, 0.0]), np.array([phi, de])
+            return _state(V, h, alpha, e1, e2, phi, de), np.array([phi, de])
 
         def residual(z):
             x, u = unpack(z)

@@ -92,7 +92,7 @@ class Variable:
 
 RIGID = ("V", "h", "gamma", "theta", "Q")
 INPUTS = ("Phi", "delta_e")
-_AERO = ("V", "h", "gamma", "theta", "Phi", "delta_e")
+_AERO = ("V", "h", "gamma", "theta", "Phi", "delta_e", "Phi_act", "delta_e_act")
 _FLEX = ("eta1", "eta1_dot", "eta2", "eta2_dot")
 
 # name, unit, description, nominal, derivative unit, depends of the derivative
@@ -106,13 +106,16 @@ _STATES = [
     ("eta1_dot", "1/s", "rate of the first bending mode", 1.0, "1/s2", _AERO + _FLEX),
     ("eta2", None, "second bending mode (generalized coordinate)", 1.0, "1/s", ("eta2_dot",)),
     ("eta2_dot", "1/s", "rate of the second bending mode", 1.0, "1/s2", _AERO + _FLEX),
+    # The actuators: first-order lags when tau_Phi, tau_delta_e > 0; frozen (and bypassed) when 0.
+    ("Phi_act", None, "fuel equivalence ratio after the actuator lag", 1.0, "1/s", ("Phi", "Phi_act")),
+    ("delta_e_act", "rad", "elevator deflection after the actuator lag", 1.0, "rad/s", ("delta_e", "delta_e_act")),
 ]
 STATES = tuple(s[0] for s in _STATES)
 
 # Seed's initial condition; the builder replaces the `trimmed` ones by the trim it computes.
 _SEED_INITIAL = {"V": 7700.0, "h": 85000.0, "gamma": 0.0, "theta": 1.62 * DEG, "Q": 0.0,
-                 "eta1": 0.97, "eta1_dot": 0.0, "eta2": 0.80, "eta2_dot": 0.0}
-_TRIMMED_STATES = ("theta", "eta1", "eta2")
+                 "eta1": 0.97, "eta1_dot": 0.0, "eta2": 0.80, "eta2_dot": 0.0, "Phi_act": 0.0, "delta_e_act": 0.0}
+_TRIMMED_STATES = ("theta", "eta1", "eta2", "Phi_act", "delta_e_act")
 
 # name, unit, value, description
 _COEFFICIENTS = [
@@ -167,6 +170,18 @@ _LIMITS = [
     ("delta_e_max", "rad", 30 * DEG, "upper limit of the elevator deflection"),
 ]
 
+# Uncertainty that is off by default: actuator lags and sensor noise.
+_UNCERTAINTY = [
+    ("tau_Phi", "s", 0.0, "time constant of the fuel-flow actuator lag (0: no lag)"),
+    ("tau_delta_e", "s", 0.0, "time constant of the elevator actuator lag (0: no lag)"),
+    ("noise_seed", None, 0.0, "seed of the sensor noise (an integer >= 0; one per run)"),
+    ("sigma_V_meas", "ft/s", 0.0, "standard deviation of the V sensor noise (0: none)"),
+    ("sigma_h_meas", "ft", 0.0, "standard deviation of the h sensor noise (0: none)"),
+    ("sigma_gamma_meas", "rad", 0.0, "standard deviation of the gamma sensor noise (0: none)"),
+    ("sigma_theta_meas", "rad", 0.0, "standard deviation of the theta sensor noise (0: none)"),
+    ("sigma_Q_meas", "rad/s", 0.0, "standard deviation of the Q sensor noise (0: none)"),
+]
+
 # Calculated outputs beyond the states: name, unit, description, depends.
 _OUTPUTS = [
     ("alpha", "rad", "angle of attack (theta - gamma)", ("gamma", "theta")),
@@ -175,9 +190,10 @@ _OUTPUTS = [
     ("D", "lbf/ft", "drag", ("V", "h", "gamma", "theta", "delta_e")),
     ("L", "lbf/ft", "lift", ("V", "h", "gamma", "theta", "delta_e")),
     ("M", "lbf.ft/ft", "pitching moment", _AERO),
-    ("Phi_applied", None, "applied (saturated) fuel equivalence ratio", ("Phi",)),
-    ("delta_e_applied", "rad", "applied (saturated) elevator deflection", ("delta_e",)),
-]
+    ("Phi_applied", None, "applied fuel equivalence ratio (saturated, after the lag)", ("Phi", "Phi_act")),
+    ("delta_e_applied", "rad", "applied elevator deflection (saturated, after the lag)", ("delta_e", "delta_e_act")),
+] + [(f"{s}_meas", u, f"measured {s}: the state plus the sensor noise (a fresh draw per time instant)", (s,))
+     for s, u in (("V", "ft/s"), ("h", "ft"), ("gamma", "rad"), ("theta", "rad"), ("Q", "rad/s"))]
 
 
 def _build_table() -> list[Variable]:
@@ -198,7 +214,7 @@ def _build_table() -> list[Variable]:
         table.append(Variable(f"{name}_init", "parameter", "fixed", unit,
                               f"initial {desc}" + (" (trim by default)" if name in _TRIMMED_STATES else ""),
                               start=_SEED_INITIAL[name], trimmed=name in _TRIMMED_STATES))
-    for name, unit, value, desc in _COEFFICIENTS + _LIMITS:
+    for name, unit, value, desc in _COEFFICIENTS + _LIMITS + _UNCERTAINTY:
         table.append(Variable(name, "parameter", "fixed", unit, desc, start=value))
     table.append(Variable("solver_step", "parameter", "fixed", "s",
                           "internal fixed step of the co-simulation RK4 solver", start=1e-3))

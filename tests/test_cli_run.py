@@ -69,14 +69,14 @@ def test_missing_fmu_file_named_in_the_system(cli_env, capsys):
 
 
 def test_connection_to_a_variable_that_does_not_exist(cli_env, capsys):
-    text = SYSTEM.read_text().replace('["plant.Q", "controller.Q"]', '["plant.q_rate", "controller.Q"]')
+    text = SYSTEM.read_text().replace('["plant.Q_meas", "controller.Q"]', '["plant.q_rate", "controller.Q"]')
     assert main(["run", "--scenario", str(write_scenario(cli_env, text)), "--stop-time", "1"]) == 2
     line = one_error_line(capsys)
     assert "connection plant.q_rate -> controller.Q" in line and "has no variable 'q_rate'" in line
 
 
 def test_connection_into_an_output_is_refused(cli_env, capsys):
-    text = SYSTEM.read_text().replace('["plant.Q", "controller.Q"]', '["plant.Q", "reference.V_ref"]')
+    text = SYSTEM.read_text().replace('["plant.Q_meas", "controller.Q"]', '["plant.Q", "reference.V_ref"]')
     assert main(["run", "--scenario", str(write_scenario(cli_env, text)), "--stop-time", "1"]) == 2
     assert "'reference.V_ref' is output, expected an input" in one_error_line(capsys)
 

@@ -32,13 +32,17 @@ def test_gains_stabilize_the_full_flexible_plant(linearization):
     gains = design(a, b, STATES)
     k = np.array([[gains[gain_name(c, s)] for s in ERROR_STATES] for c in COMMANDS])
     idx = [STATES.index(s) for s in RIGID_STATES]
-    closed = np.zeros((len(STATES) + 2,) * 2)
-    kx = np.zeros((2, len(STATES)))
+    n = len(STATES)
+    closed = np.zeros((n + 2,) * 2)
+    kx = np.zeros((2, n))
     kx[:, idx] = k[:, :5]
-    closed[:9, :9] = a - b @ kx
-    closed[:9, 9:] = -b @ k[:, 5:]
-    closed[9, STATES.index("V")] = closed[10, STATES.index("h")] = 1.0
-    poles = np.linalg.eigvals(closed)
+    closed[:n, :n] = a - b @ kx
+    closed[:n, n:] = -b @ k[:, 5:]
+    closed[n, STATES.index("V")] = closed[n + 1, STATES.index("h")] = 1.0
+    # The actuator states are frozen while their lags are off: two poles at 0, not feedback.
+    act = [STATES.index("Phi_act"), STATES.index("delta_e_act")]
+    keep = [i for i in range(n + 2) if i not in act]
+    poles = np.linalg.eigvals(closed[np.ix_(keep, keep)])
     # Open loop has the short-period pole at +1.69; closed loop (with the bending modes) is stable.
     assert poles.real.max() < -0.1
 

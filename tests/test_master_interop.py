@@ -83,4 +83,4 @@ def test_fmpy_simulate_ssp_runs_it_but_starts_from_zero_inputs(exported):
     # and libcosim pass the initialized outputs first. The trajectories therefore differ from the start:
     mine_phi = ours.series("controller.Phi")[1]
     assert abs(res["controller.Phi"][0] - mine_phi) > 1e-3
-    assert res["plant.V"][0] < ours.series("plant.V")[1] - 1e-4  # the first step flew without thrust
+    assert res["plant.V_meas"][0] < ours.series("plant.V")[1] - 1e-4  # the first step flew without thrust

@@ -146,12 +146,12 @@ def test_me_reports_states_derivatives_and_nominals(make_instance):
     fmu = inst.fmu
     fmu.newDiscreteStates()
     fmu.enterContinuousTimeMode()
-    x = (ctypes.c_double * 9)()
-    nominal = (ctypes.c_double * 9)()
-    dx = (ctypes.c_double * 9)()
-    fmu.getContinuousStates(x, 9)
-    fmu.getNominalsOfContinuousStates(nominal, 9)
-    fmu.getDerivatives(dx, 9)
+    x = (ctypes.c_double * len(STATES))()
+    nominal = (ctypes.c_double * len(STATES))()
+    dx = (ctypes.c_double * len(STATES))()
+    fmu.getContinuousStates(x, len(STATES))
+    fmu.getNominalsOfContinuousStates(nominal, len(STATES))
+    fmu.getDerivatives(dx, len(STATES))
     assert list(x) == inst.get(*STATES)
     assert list(nominal) == [BY_NAME[s].nominal for s in STATES]
     assert max(abs(v) for v in dx) < 1e-9  # the default start is the trim point

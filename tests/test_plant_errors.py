@@ -67,13 +67,13 @@ def raw(lib, plant_md, vr):
 
 
 def test_calls_on_a_null_instance_return_error(lib):
-    x = (ctypes.c_double * 9)()
+    x = (ctypes.c_double * len(STATES))()
     assert lib.fmi2DoStep(None, 0.0, 1e-3, 1) == ERROR
     assert lib.fmi2GetReal(None, RawFmu2.vrs([0]), 1, x) == ERROR
     assert lib.fmi2SetReal(None, RawFmu2.vrs([0]), 1, x) == ERROR
     assert lib.fmi2EnterInitializationMode(None) == ERROR
     assert lib.fmi2Terminate(None) == ERROR
-    assert lib.fmi2GetDerivatives(None, x, 9) == ERROR
+    assert lib.fmi2GetDerivatives(None, x, len(STATES)) == ERROR
     lib.fmi2FreeInstance(None)
 
 
@@ -237,18 +237,18 @@ def test_me_rejects_non_finite_states_and_discards_outside_the_envelope(raw):
     info = fmi2EventInfo()
     assert r.lib.fmi2NewDiscreteStates(r.c, ctypes.byref(info)) == OK
     assert r.lib.fmi2EnterContinuousTimeMode(r.c) == OK
-    x = (ctypes.c_double * 9)()
-    dx = (ctypes.c_double * 9)()
-    assert r.lib.fmi2GetContinuousStates(r.c, x, 9) == OK
+    x = (ctypes.c_double * len(STATES))()
+    dx = (ctypes.c_double * len(STATES))()
+    assert r.lib.fmi2GetContinuousStates(r.c, x, len(STATES)) == OK
     x[0] = -100.0  # V < 0
-    assert r.lib.fmi2SetContinuousStates(r.c, x, 9) == OK
-    assert r.lib.fmi2GetDerivatives(r.c, dx, 9) == DISCARD
+    assert r.lib.fmi2SetContinuousStates(r.c, x, len(STATES)) == OK
+    assert r.lib.fmi2GetDerivatives(r.c, dx, len(STATES)) == DISCARD
     assert "velocity" in r.log.last(DISCARD)
     enter, term = ctypes.c_int(), ctypes.c_int()
     assert r.lib.fmi2CompletedIntegratorStep(r.c, 1, ctypes.byref(enter), ctypes.byref(term)) == OK
     assert term.value == 1
     x[0] = math.nan
-    assert r.lib.fmi2SetContinuousStates(r.c, x, 9) == ERROR
+    assert r.lib.fmi2SetContinuousStates(r.c, x, len(STATES)) == ERROR
     assert "V is not finite" in r.log.last(ERROR)
 
 

@@ -16,6 +16,9 @@ from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, 
 from fmpy.fmi2 import fmi2EventInfo
 
 from cosim.fmi2_ctypes import LogCapture, RawFmu2, binary_path
+from plant_fmu.variables import STATES
+
+N_STATES = len(STATES)
 
 floats = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
@@ -158,11 +161,11 @@ def make_machine(lib: RawFmu2, guid: str, n_reals: int):
         def set_time(self, t):
             self.last = lib.fmi2SetTime(self.c, t)
 
-        @rule(xs=st.lists(floats, min_size=9, max_size=9), nx=st.sampled_from([9, 0, 3]))
+        @rule(xs=st.lists(floats, min_size=N_STATES, max_size=N_STATES), nx=st.sampled_from([N_STATES, 0, 3]))
         def set_states(self, xs, nx):
             self.last = lib.fmi2SetContinuousStates(self.c, RawFmu2.reals(xs), nx)
 
-        @rule(nx=st.sampled_from([9, 0, 12]))
+        @rule(nx=st.sampled_from([N_STATES, 0, N_STATES + 3]))
         def get_derivatives(self, nx):
             dx = (ctypes.c_double * 12)()
             self.last = lib.fmi2GetDerivatives(self.c, dx, nx)

@@ -56,13 +56,13 @@ def test_model_structure_lists_outputs_derivatives_and_initial_unknowns(plant_md
         assert u.variable.derivative.name == u.variable.name[4:-1]
 
 
-def _numeric_dependencies(plant_fmu) -> dict[str, set[str]]:
+def _numeric_dependencies(plant_fmu, parameters=None) -> dict[str, set[str]]:
     """Which states and inputs each derivative depends on, from finite differences at trim."""
     point = trim(plant_fmu)
     x0, u0 = point.x, point.u
     x0[2] = 0.01  # off level flight, so that no partial derivative vanishes by symmetry
     deps = {f"der({s})": set() for s in STATES}
-    with PlantModel(plant_fmu) as plant:
+    with PlantModel(plant_fmu, parameters) as plant:
         base = plant.derivatives(x0, u0)
         for j, s in enumerate(STATES + INPUTS):
             x, u = x0.copy(), u0.copy()
@@ -77,10 +77,13 @@ def _numeric_dependencies(plant_fmu) -> dict[str, set[str]]:
 
 
 def test_declared_derivative_dependencies_agree_with_the_model(plant_fmu, plant_md):
-    numeric = _numeric_dependencies(plant_fmu)
+    # Declared once for both settings of the actuator lags: off (the commands act directly),
+    # on (they act through the actuator states).
+    off = _numeric_dependencies(plant_fmu)
+    on = _numeric_dependencies(plant_fmu, {"tau_Phi": 0.05, "tau_delta_e": 0.02})
     for u in plant_md.derivatives:
         declared = {d.name for d in u.dependencies}
-        assert declared == numeric[u.variable.name], u.variable.name
+        assert declared == off[u.variable.name] | on[u.variable.name], u.variable.name
 
 
 def test_fmu_ships_all_c_sources_and_headers(plant_fmu, plant_md):

@@ -162,7 +162,7 @@ static void set_defaults(Instance *inst)
 static void refresh(Instance *inst)
 {
     if (inst->d.stale) {
-        model_outputs(inst->d.r);
+        model_outputs(inst->d.r, inst->d.time);
         inst->d.stale = 0;
     }
 }
@@ -650,6 +650,7 @@ fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
     if (!inst) return fmi2Error;
     if (!isfinite(time)) return fail(inst, "fmi2SetTime: time is not finite");
     inst->d.time = time;
+    inst->d.stale = 1; /* outputs such as sensor noise depend on time */
     return fmi2OK;
 }
 

@@ -50,7 +50,7 @@ int model_check_state(const double *r, const double *x, char reason[MODEL_REASON
  * reason if x is outside the envelope or a derivative is not finite. */
 int model_derivatives(const double *r, const double *x, double *dx, char reason[MODEL_REASON_SIZE]);
 
-/* Fill the calculated variables of r (outputs and derivatives) from the states and inputs in r. */
-void model_outputs(double *r);
+/* Fill the calculated variables of r (outputs and derivatives) from the states and inputs in r, at time. */
+void model_outputs(double *r, double time);
 
 #endif

@@ -16,10 +16,17 @@ static double clamp(double v, double lo, double hi)
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
+/* The saturated commands, through the actuator lags where they are on. */
+static void applied(const double *r, const double *x, double *Phi, double *de)
+{
+    *Phi = P(tau_Phi) > 0 ? x[vr_Phi_act] : clamp(P(Phi), P(Phi_min), P(Phi_max));
+    *de = P(tau_delta_e) > 0 ? x[vr_delta_e_act] : clamp(P(delta_e), P(delta_e_min), P(delta_e_max));
+}
+
 static void aero(const double *r, const double *x, Aero *a)
 {
-    const double Phi = clamp(P(Phi), P(Phi_min), P(Phi_max));
-    const double de = clamp(P(delta_e), P(delta_e_min), P(delta_e_max));
+    double Phi, de;
+    applied(r, x, &Phi, &de);
     const double al = x[vr_theta] - x[vr_gamma];
     const double al2 = al * al;
     const double rho = P(rho0) * exp(-(x[vr_h] - P(h0)) / P(hs));
@@ -60,10 +67,36 @@ static void derivatives(const double *r, const double *x, const Aero *a, double 
     dx[vr_eta1_dot] = F1 - P(psi1) * Qdot;
     dx[vr_eta2] = x[vr_eta2_dot];
     dx[vr_eta2_dot] = F2 - P(psi2) * Qdot;
+    dx[vr_Phi_act] = P(tau_Phi) > 0
+        ? (clamp(P(Phi), P(Phi_min), P(Phi_max)) - x[vr_Phi_act]) / P(tau_Phi) : 0.0;
+    dx[vr_delta_e_act] = P(tau_delta_e) > 0
+        ? (clamp(P(delta_e), P(delta_e_min), P(delta_e_max)) - x[vr_delta_e_act]) / P(tau_delta_e) : 0.0;
+}
+
+/* Sensor noise: a standard normal draw that depends only on (seed, channel, time in microseconds),
+ * so it is deterministic, the same however the master steps, and needs no state to roll back. */
+static unsigned long long splitmix64(unsigned long long z)
+{
+    z += 0x9E3779B97F4A7C15ULL;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+}
+
+static double normal_draw(double seed, int channel, double time)
+{
+    const unsigned long long k = (unsigned long long)llround(time * 1e6);
+    const unsigned long long a = splitmix64(splitmix64((unsigned long long)seed * 8ULL + (unsigned long long)channel) ^ k);
+    const unsigned long long b = splitmix64(a);
+    const double u1 = ((double)(a >> 11) + 1.0) / 9007199254740993.0; /* (0, 1] */
+    const double u2 = (double)(b >> 11) / 9007199254740992.0;         /* [0, 1) */
+    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
 }
 
 void model_initial_states(double *r)
 {
+    r[vr_Phi_act] = P(Phi_act_init);
+    r[vr_delta_e_act] = P(delta_e_act_init);
     r[vr_V] = P(V_init);
     r[vr_h] = P(h_init);
     r[vr_gamma] = P(gamma_init);
@@ -93,6 +126,12 @@ int model_check_parameters(const double *r, char reason[MODEL_REASON_SIZE])
     REQUIRE(P(Phi_min) <= P(Phi_max), "Phi_min = %g exceeds Phi_max = %g", P(Phi_min), P(Phi_max));
     REQUIRE(P(delta_e_min) <= P(delta_e_max), "delta_e_min = %g exceeds delta_e_max = %g",
             P(delta_e_min), P(delta_e_max));
+    REQUIRE(P(tau_Phi) >= 0 && P(tau_delta_e) >= 0, "actuator time constants tau_Phi = %g, tau_delta_e = %g "
+            "must not be negative", P(tau_Phi), P(tau_delta_e));
+    REQUIRE(P(noise_seed) >= 0 && P(noise_seed) <= 9.0e15 && P(noise_seed) == floor(P(noise_seed)),
+            "noise_seed = %g must be a whole number between 0 and 9e15", P(noise_seed));
+    REQUIRE(P(sigma_V_meas) >= 0 && P(sigma_h_meas) >= 0 && P(sigma_gamma_meas) >= 0 && P(sigma_theta_meas) >= 0
+            && P(sigma_Q_meas) >= 0, "sensor noise standard deviations must not be negative");
     return 0;
 }
 
@@ -122,10 +161,17 @@ int model_derivatives(const double *r, const double *x, double *dx, char reason[
     return 0;
 }
 
-void model_outputs(double *r)
+void model_outputs(double *r, double time)
 {
     Aero a;
     aero(r, r, &a);
+    r[vr_V_meas] = r[vr_V] + P(sigma_V_meas) * (P(sigma_V_meas) > 0 ? normal_draw(P(noise_seed), 0, time) : 0.0);
+    r[vr_h_meas] = r[vr_h] + P(sigma_h_meas) * (P(sigma_h_meas) > 0 ? normal_draw(P(noise_seed), 1, time) : 0.0);
+    r[vr_gamma_meas] = r[vr_gamma]
+        + P(sigma_gamma_meas) * (P(sigma_gamma_meas) > 0 ? normal_draw(P(noise_seed), 2, time) : 0.0);
+    r[vr_theta_meas] = r[vr_theta]
+        + P(sigma_theta_meas) * (P(sigma_theta_meas) > 0 ? normal_draw(P(noise_seed), 3, time) : 0.0);
+    r[vr_Q_meas] = r[vr_Q] + P(sigma_Q_meas) * (P(sigma_Q_meas) > 0 ? normal_draw(P(noise_seed), 4, time) : 0.0);
     derivatives(r, r, &a, r + vr_der_V);
     r[vr_alpha] = a.alpha;
     r[vr_qbar] = a.qbar;
