@@ -234,6 +234,24 @@ def cmd_gate(args: argparse.Namespace) -> int:
     return 0 if passed else 1
 
 
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from .campaign import run_campaign
+    from .progress import ProgressBar
+
+    out = Path(args.out or f"results/campaign-{Path(args.scenario).stem}-{Path(args.controller).stem}")
+    bar = ProgressBar("campaign")
+    try:
+        summary = run_campaign(args.scenario, args.controller, args.samples, args.uncertainty, out, seed=args.seed,
+                               workers=args.workers, scheduler=args.scheduler, timeout=args.timeout,
+                               stop_time=args.stop_time, build_dir=args.build_dir, progress=bar)
+    finally:
+        bar.close()
+    print((out / "summary.md").read_text())
+    print(f"wrote {out}/runs.csv, runs.jsonl, summary.md, summary.json and figures "
+          f"({summary['successes']}/{summary['runs']} successful)")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import main as bench_main
 
@@ -304,6 +322,24 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"),
                    help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
     p.set_defaults(func=cmd_gate)
+
+    p = sub.add_parser("campaign", help="Monte Carlo robustness campaign on Dask (resumable)")
+    p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
+    p.add_argument("--controller", default="sacd", help="controller name or FMU (default sacd)")
+    p.add_argument("--samples", type=int, required=True, help="number of runs")
+    p.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    p.add_argument("--uncertainty", default=str(Path(__file__).resolve().parent.parent / "scenarios"
+                                                / "uncertainty-default.toml"),
+                   help="uncertainty file (default scenarios/uncertainty-default.toml)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--workers", type=int, default=2, help="local Dask worker processes (default 2)")
+    group.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--timeout", type=float, default=600.0, help="seconds after which a run counts as hung")
+    p.add_argument("--stop-time", type=float, help="end time of every run (default: the scenario's)")
+    p.add_argument("--out", help="output directory (default results/campaign-SCENARIO-CONTROLLER)")
+    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"),
+                   help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
+    p.set_defaults(func=cmd_campaign)
 
     p = sub.add_parser("bench", help="us per macro step: bare FMI calls, this master, FMPy's simulate_ssp, libcosim")
     p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")

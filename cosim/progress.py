@@ -16,7 +16,7 @@ class ProgressBar:
         self.t0 = time.perf_counter()
         self._last = 0.0
 
-    def __call__(self, done: float, total: float) -> None:
+    def __call__(self, done: float, total: float, note: str = "") -> None:
         if not self.enabled:
             return
         now = time.perf_counter()
@@ -28,7 +28,7 @@ class ProgressBar:
         elapsed = now - self.t0
         eta = elapsed * (1 - frac) / frac if frac > 0 else 0.0
         self.stream.write(f"\r{self.label} [{bar:<{self.width}}] {100 * frac:5.1f}%  "
-                          f"{elapsed:5.1f} s elapsed, {eta:5.1f} s left ")
+                          f"{elapsed:5.1f} s elapsed, {eta:5.1f} s left {note} ")
         self.stream.flush()
 
     def close(self) -> None:

@@ -72,6 +72,8 @@ class Scenario:
     parameters: dict[str, dict[str, Any]] = field(default_factory=dict)
     # Published results to compare against: {label: {tracking name: (min, max)}}.
     published: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
+    # The error bounds a run must stay within to count as a success: {tracking name: (min, max)}.
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
 
 
 def _load_toml(path: Path) -> dict:
@@ -179,6 +181,18 @@ def load_system(path: Path | str) -> SystemFile:
                       record, optional_record, figures)
 
 
+def _pairs(table: "_Reader", path: Path, where: str) -> dict[str, tuple[float, float]]:
+    out = {}
+    for name in table.data:
+        pair = table.get(name, list, expect="a [min, max] pair")
+        if not (len(pair) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in pair)
+                and pair[0] <= pair[1]):
+            raise ConfigError(f"{path}: '{where}.{name}' must be a [min, max] pair, got {pair!r}")
+        out[name] = (float(pair[0]), float(pair[1]))
+    table.finish()
+    return out
+
+
 def scenario_dirs() -> list[Path]:
     """Where scenario names are looked up: ./scenarios, then the project's own."""
     return [Path.cwd() / "scenarios", Path(__file__).resolve().parent.parent / "scenarios"]
@@ -224,20 +238,16 @@ def load_scenario(name_or_file: str) -> Scenario:
                            for k in values.data}
     pt.finish()
     pub = r.table("published")
-    published = {}
-    for label in pub.data:
-        entry = pub.table(label)
-        published[label] = {}
-        for name in entry.data:
-            pair = entry.get(name, list, expect="a [min, max] pair")
-            if not (len(pair) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in pair)):
-                raise ConfigError(f"{path}: 'published.{label}.{name}' must be a [min, max] pair, got {pair!r}")
-            published[label][name] = (float(pair[0]), float(pair[1]))
+    published = {label: _pairs(pub.table(label), path, f"published.{label}") for label in pub.data}
     pub.finish()
+    bounds = _pairs(r.table("bounds"), path, "bounds")
+    unknown = sorted(set(bounds) - {t.name for t in system.tracking})
+    if unknown:
+        raise ConfigError(f"{path}: bounds.{unknown[0]}: the system tracks no signal '{unknown[0]}'")
     r.finish()
     return Scenario(path=path, name=path.stem, description=description, system=system, controller=controller,
                     stop_time=stop, step=step, scheme=scheme, record_every=every, start_time=start,
-                    parameters=parameters, published=published)
+                    parameters=parameters, published=published, bounds=bounds)
 
 
 def to_system(scenario: Scenario, resolve: Callable[[str, str], Path],

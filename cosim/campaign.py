@@ -1,0 +1,352 @@
+"""`hfv-cosim campaign`: Monte Carlo over an uncertainty specification, on Dask.
+
+The client resolves the scenario to FMU files, draws one parameter set per run,
+and sends each run to a Dask worker together with the FMUs (as scattered bytes,
+so no shared file system is assumed). The worker writes the FMUs into a local
+cache and runs the co-simulation in a child process with a time limit, so an
+FMU that crashes or hangs costs one run, not the worker. Every finished run is
+appended to `runs.jsonl` at once; the same command again skips the runs already
+there. At the end: `runs.csv`, `summary.md`, `summary.json` and figures.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import catalog
+from .master import ConfigError
+from .results import atomic_file, write_json
+from .scenario import load_scenario, to_system
+from .uncertainty import load_uncertainty
+
+METRIC_KEYS = ("status", "reason", "end_time", "wall_time", "us_per_step")
+
+
+@dataclass
+class CampaignSpec:
+    """Everything that makes two campaigns the same campaign (and so resumable)."""
+
+    scenario: str
+    controller: str
+    uncertainty: str
+    seed: int
+    stop_time: float | None
+
+    def key(self, fmu_hashes: list[str], uncertainty_text: str) -> str:
+        h = hashlib.sha256(json.dumps([self.scenario, self.controller, self.seed, self.stop_time,
+                                       uncertainty_text, sorted(fmu_hashes)]).encode())
+        return h.hexdigest()[:16]
+
+
+def _fmu_cache() -> Path:
+    d = Path(tempfile.gettempdir()) / "hfv-cosim-fmus"
+    d.mkdir(exist_ok=True)
+    return d
+
+
+def materialize(sha: str, blob: bytes) -> Path:
+    """The FMU with this content as a local file on this machine (written once, atomically)."""
+    path = _fmu_cache() / f"{sha}.fmu"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.part")
+        tmp.write_bytes(blob)
+        os.replace(tmp, path)
+    return path
+
+
+def run_task(task: dict, *blobs: bytes) -> dict:
+    """Run one campaign sample on this worker, in a child process; returns its row."""
+    t0 = time.perf_counter()
+    paths = {sha: str(materialize(sha, blob)) for sha, blob in zip(task["fmu_shas"], blobs)}
+    payload = dict(task, fmu_paths=paths)
+    row = {"index": task["index"], "parameters": task["flat_parameters"], "scheme": task["scheme"],
+           "host": os.uname().nodename, "pid": os.getpid()}
+    try:
+        proc = subprocess.run([sys.executable, "-m", "cosim.campaign_run"], input=json.dumps(payload),
+                              capture_output=True, text=True, timeout=task["timeout"])
+    except subprocess.TimeoutExpired:
+        row.update(status="timeout", reason=f"no result after {task['timeout']:g} s (hung or too slow)",
+                   wall_time=time.perf_counter() - t0)
+        return row
+    if proc.returncode == 0 and proc.stdout.strip():
+        row.update(json.loads(proc.stdout.strip().splitlines()[-1]))
+    elif proc.returncode < 0:
+        row.update(status="crashed", reason=f"the run's process died of signal {-proc.returncode}")
+    else:
+        lines = proc.stderr.strip().splitlines()
+        row.update(status="error", reason=lines[-1] if lines else f"exit code {proc.returncode}")
+    row["wall_time"] = time.perf_counter() - t0
+    return row
+
+
+def _read_rows(path: Path) -> dict[int, dict]:
+    rows = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut short by an interruption: that run is simply run again
+            rows[row["index"]] = row
+    return rows
+
+
+def _append(path: Path, row: dict) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(row, allow_nan=True) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _client(workers: int, scheduler: str | None):
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler, timeout="20s"), None
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=40)
+    return Client(cluster), cluster
+
+
+def success(row: dict, bounds: dict[str, tuple[float, float]]) -> bool:
+    """Ended ok and every tracked error within the scenario's bounds."""
+    if row.get("status") != "ok":
+        return False
+    for name, (lo, hi) in bounds.items():
+        emin, emax = row.get(f"{name}_err_min"), row.get(f"{name}_err_max")
+        if emin is None or emax is None or not (lo <= emin and emax <= hi):
+            return False
+    return True
+
+
+def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str, out_dir: Path | str,
+                 seed: int = 0, workers: int = 2, scheduler: str | None = None, timeout: float = 600.0,
+                 stop_time: float | None = None, build_dir: str = "build/fmus", progress=None) -> dict:
+    """Run (or resume) the campaign into out_dir and return its summary."""
+    if not (isinstance(samples, int) and samples >= 1):
+        raise ConfigError(f"--samples must be a positive integer, got {samples}")
+    if scheduler is None and not (isinstance(workers, int) and workers >= 1):
+        raise ConfigError(f"--workers must be a positive integer, got {workers}")
+    sc = load_scenario(scenario)
+    unc = load_uncertainty(uncertainty)
+    system = to_system(sc, catalog.resolver(controller, build_dir), catalog.implied_parameters(controller))
+    from .master import Master
+
+    master = Master(system)  # checks the system before anything is sent anywhere
+    starts = {name: {v.name: (float(v.start) if v.start is not None and v.type == "Real" else None)
+                     for v in f.md.modelVariables if v.causality == "parameter"}
+              for name, f in master.fmus.items()}
+    expanded = unc.expand(starts)
+    blobs, shas, comp_fmu = {}, [], {}
+    for comp in system.components:
+        data = Path(comp.fmu).read_bytes()
+        sha = hashlib.sha256(data).hexdigest()
+        blobs[sha] = data
+        comp_fmu[comp.name] = sha
+    shas = sorted(blobs)
+    spec = CampaignSpec(str(sc.path), controller, str(unc.path), seed, stop_time)
+    key = spec.key(shas, unc.path.read_text())
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    manifest = out_dir / "campaign.json"
+    if manifest.exists():
+        old = json.loads(manifest.read_text())
+        if old.get("key") != key:
+            raise ConfigError(f"{out_dir} holds another campaign (scenario {old.get('scenario')}, controller "
+                              f"{old.get('controller')}, seed {old.get('seed')}); use another --out")
+    write_json(manifest, {"key": key, "scenario": str(sc.path), "controller": controller, "seed": seed,
+                          "uncertainty": str(unc.path), "stop_time": stop_time, "samples": samples,
+                          "parameters": sorted(expanded)})
+    runs_file = out_dir / "runs.jsonl"
+    done = {i: r for i, r in _read_rows(runs_file).items() if i < samples}
+    todo = [i for i in range(samples) if i not in done]
+    base = {"components": [{"name": c.name, "sha": comp_fmu[c.name], "parameters": c.parameters}
+                           for c in system.components],
+            "connections": system.connections, "order": system.order, "record": system.record,
+            "optional_record": system.optional_record,
+            "tracking": [[t.name, t.signal, t.reference] for t in sc.system.tracking],
+            "commands": [[c.name, c.command, c.applied] for c in sc.system.commands],
+            "start_time": sc.start_time, "stop_time": stop_time if stop_time is not None else sc.stop_time,
+            "step": sc.step, "record_every": sc.record_every, "fmu_shas": shas, "timeout": timeout}
+    tasks = []
+    for i in todo:
+        overrides, scheme = unc.draw(seed, i, expanded)
+        flat = {f"{fmu}.{k}": v for fmu, values in overrides.items() for k, v in values.items()}
+        tasks.append(dict(base, index=i, overrides=overrides, flat_parameters=flat, scheme=scheme or sc.scheme))
+    ok_count = sum(success(r, sc.bounds) for r in done.values())
+    t_start = time.perf_counter()
+    if tasks:
+        from dask.distributed import as_completed
+
+        client, cluster = _client(workers, scheduler)
+        try:
+            blob_futures = [client.scatter(blobs[s], broadcast=True, hash=False) for s in shas]
+            futures = {client.submit(run_task, t, *blob_futures, key=f"hfv-run-{key}-{t['index']}", pure=False,
+                                     retries=1): t for t in tasks}
+            finished = len(done)
+            for fut in as_completed(futures):
+                t = futures[fut]
+                try:
+                    row = fut.result()
+                except Exception as exc:  # the worker died under this run (twice): the run failed
+                    row = {"index": t["index"], "parameters": t["flat_parameters"], "scheme": t["scheme"],
+                           "status": "worker-lost", "reason": f"{type(exc).__name__}: {str(exc).splitlines()[0]}"}
+                row["success"] = success(row, sc.bounds)
+                _append(runs_file, row)
+                done[row["index"]] = row
+                finished += 1
+                ok_count += row["success"]
+                if progress:
+                    progress(finished, samples, f"success {ok_count}/{finished}")
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    elapsed = time.perf_counter() - t_start
+    rows = [done[i] for i in sorted(done)]
+    return write_summary(sc, controller, rows, sorted(expanded), out_dir,
+                         {"elapsed": elapsed, "new_runs": len(tasks),
+                          "workers": workers if scheduler is None else scheduler})
+
+
+def _spearman(x: np.ndarray, y: np.ndarray) -> float:
+    if len(x) < 3 or np.all(x == x[0]) or np.all(y == y[0]):
+        return 0.0
+    rx, ry = np.argsort(np.argsort(x)), np.argsort(np.argsort(y))
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], out_dir: Path,
+                  timing: dict) -> dict:
+    """runs.csv, summary.json, summary.md and figures from all the rows of a campaign."""
+    tracks = [t.name for t in sc.system.tracking]
+    cols = ["index", "status", "success", "scheme"] + [f"max_abs_{n}" for n in tracks] + \
+           [f"{n}_err_{k}" for n in tracks for k in ("min", "max")] + [f"iae_{n}" for n in tracks] + \
+           ["end_time", "wall_time", "reason"] + parameters
+    for r in rows:
+        for n in tracks:
+            lo, hi = r.get(f"{n}_err_min"), r.get(f"{n}_err_max")
+            r[f"max_abs_{n}"] = max(abs(lo), abs(hi)) if lo is not None and hi is not None else None
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(cols)
+    for r in rows:
+        w.writerow([r.get("parameters", {}).get(c, "") if c in parameters else
+                    ("" if r.get(c) is None else r.get(c)) for c in cols])
+    with atomic_file(out_dir / "runs.csv") as f:
+        f.write(buf.getvalue())
+    n = len(rows)
+    ok = [r for r in rows if r.get("success")]
+    statuses: dict[str, int] = {}
+    for r in rows:
+        statuses[r.get("status", "?")] = statuses.get(r.get("status", "?"), 0) + 1
+    completed = [r for r in rows if r.get("status") == "ok"]
+    summary = {"scenario": sc.name, "controller": controller, "runs": n, "successes": len(ok),
+               "success_rate": len(ok) / n if n else math.nan, "statuses": statuses,
+               "bounds": {k: list(v) for k, v in sc.bounds.items()}, **timing}
+    if timing.get("elapsed") and timing.get("new_runs"):
+        summary["runs_per_minute"] = 60.0 * timing["new_runs"] / timing["elapsed"]
+    influence = {}
+    for name in tracks:
+        vals = np.array([r[f"max_abs_{name}"] for r in completed], dtype=float)
+        if len(vals):
+            summary[f"max_abs_{name}_percentiles"] = {p: float(np.percentile(vals, p)) for p in (50, 90, 99, 100)}
+        influence[name] = sorted(
+            ((abs(_spearman(np.array([float(r["parameters"].get(p, math.nan)) for r in completed]), vals)), p)
+             for p in parameters if completed and all(isinstance(r["parameters"].get(p), (int, float))
+                                                      for r in completed)), reverse=True)[:3]
+        summary[f"most_influential_on_{name}"] = [[p, rho] for rho, p in influence[name]]
+    worst_key = f"max_abs_{tracks[-1]}" if tracks else None
+    worst = sorted(completed, key=lambda r: -(r.get(worst_key) or 0.0))[:5] if worst_key else []
+    failed = [r for r in rows if r.get("status") != "ok"]
+    summary["worst"] = [{"index": r["index"], **{f"max_abs_{t}": r.get(f"max_abs_{t}") for t in tracks},
+                         "parameters": r.get("parameters", {})} for r in worst]
+    summary["failed"] = [{"index": r["index"], "status": r.get("status"), "reason": r.get("reason", "")}
+                         for r in failed]
+    write_json(out_dir / "summary.json", summary)
+    figures = _figures(sc, rows, completed, influence, out_dir, controller)
+    lines = [f"# Campaign: {sc.name} with {controller}", "",
+             f"{n} runs; success (ended ok and within the scenario's bounds "
+             f"{', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in sc.bounds.items())}): "
+             f"{len(ok)} ({100 * summary['success_rate']:.1f} %). Statuses: "
+             + ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())) + ".", ""]
+    for name in tracks:
+        pct = summary.get(f"max_abs_{name}_percentiles")
+        if pct:
+            lines.append(f"- max abs({name}~) over completed runs: median {pct[50]:.4g}, 90 % {pct[90]:.4g}, "
+                         f"99 % {pct[99]:.4g}, worst {pct[100]:.4g}")
+        if influence.get(name):
+            lines.append(f"  - most influential (|Spearman rho|): "
+                         + ", ".join(f"{p} ({rho:.2f})" for rho, p in influence[name]))
+    lines += ["", "Worst completed runs:", ""]
+    for r in worst:
+        lines.append(f"- run {r['index']}: " + ", ".join(f"max abs({t}~) = {r.get(f'max_abs_{t}'):.4g}"
+                                                         for t in tracks))
+    if failed:
+        lines += ["", "Runs that did not complete:", ""]
+        lines += [f"- run {r['index']}: {r.get('status')}: {r.get('reason', '')}" for r in failed[:20]]
+    if summary.get("runs_per_minute"):
+        lines += ["", f"{summary['runs_per_minute']:.1f} runs per minute ({timing['new_runs']} runs in "
+                      f"{timing['elapsed']:.0f} s, workers: {timing['workers']})."]
+    lines += ["", "Figures: " + ", ".join(f"`{p.name}`" for p in figures), ""]
+    with atomic_file(out_dir / "summary.md") as f:
+        f.write("\n".join(lines))
+    return summary
+
+
+def _figures(sc, rows, completed, influence, out_dir: Path, controller: str) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    tracks = [t.name for t in sc.system.tracking]
+    if completed:
+        fig, axes = plt.subplots(1, len(tracks), figsize=(4.2 * len(tracks), 3.3), squeeze=False)
+        for ax, name in zip(axes[0], tracks):
+            vals = [r[f"max_abs_{name}"] for r in completed]
+            ax.hist(vals, bins=min(30, max(5, len(vals) // 4)), color="tab:blue", alpha=0.8)
+            if name in sc.bounds:
+                ax.axvline(max(abs(b) for b in sc.bounds[name]), color="tab:red", ls="--", label="bound")
+                ax.legend(fontsize=8)
+            ax.set_xlabel(f"max abs({name}~)")
+            ax.set_ylabel("runs")
+        fig.suptitle(f"{sc.name}, {controller}: {len(completed)} completed of {len(rows)} runs", fontsize=10)
+        fig.tight_layout()
+        with atomic_file(out_dir / "hist_errors.png", "wb") as f:
+            fig.savefig(f, format="png", dpi=110)
+        plt.close(fig)
+        written.append(out_dir / "hist_errors.png")
+        for name in tracks:
+            top = influence.get(name, [])
+            if not top:
+                continue
+            fig, axes = plt.subplots(1, len(top), figsize=(4.2 * len(top), 3.3), squeeze=False)
+            for ax, (rho, p) in zip(axes[0], top):
+                ax.scatter([r["parameters"][p] for r in completed], [r[f"max_abs_{name}"] for r in completed],
+                           s=10, alpha=0.7)
+                ax.set_xlabel(p)
+                ax.set_ylabel(f"max abs({name}~)")
+                ax.set_title(f"rho = {rho:.2f}", fontsize=9)
+            fig.tight_layout()
+            path = out_dir / f"influence_{name}.png"
+            with atomic_file(path, "wb") as f:
+                fig.savefig(f, format="png", dpi=110)
+            plt.close(fig)
+            written.append(path)
+    return written

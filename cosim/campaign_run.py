@@ -1,0 +1,41 @@
+"""One campaign run in its own process: a JSON task on stdin, one JSON line of metrics on stdout.
+
+What a Dask worker starts for every sample (`campaign.run_task`), so that an FMU
+that crashes or hangs takes this process down, not the worker.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+
+def main() -> int:
+    from .master import Component, ConfigError, Master, System
+    from .metrics import run_metrics
+    from .scenario import Command, Tracking
+
+    task = json.loads(sys.stdin.read())
+    components = []
+    for c in task["components"]:
+        params = dict(c["parameters"])
+        params.update(task["overrides"].get(c["name"], {}))
+        components.append(Component(c["name"], task["fmu_paths"][c["sha"]], params))
+    system = System(components=components, connections=[tuple(x) for x in task["connections"]],
+                    order=task["order"], record=task["record"], optional_record=task["optional_record"],
+                    source=f"campaign run {task['index']}")
+    try:
+        result = Master(system).run(task["stop_time"], task["step"], task["scheme"], task["start_time"],
+                                    task["record_every"])
+    except ConfigError as exc:
+        print(json.dumps({"status": "error", "reason": str(exc).splitlines()[0]}))
+        return 0
+    m = run_metrics(result, [Tracking(*t) for t in task["tracking"]], [Command(*c) for c in task["commands"]])
+    out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in m.items()}
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
