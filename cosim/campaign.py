@@ -114,7 +114,7 @@ def _client(workers: int, scheduler: str | None):
 
     if scheduler:
         return Client(scheduler, timeout="20s"), None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=40)
     return Client(cluster), cluster
 
@@ -215,9 +215,11 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
                 cluster.close()
     elapsed = time.perf_counter() - t_start
     rows = [done[i] for i in sorted(done)]
-    return write_summary(sc, controller, rows, sorted(expanded), out_dir,
+    columns = sorted(expanded) + ([unc.per_run_seed] if unc.per_run_seed else [])
+    return write_summary(sc, controller, rows, columns, out_dir,
                          {"elapsed": elapsed, "new_runs": len(tasks),
-                          "workers": workers if scheduler is None else scheduler})
+                          "workers": workers if scheduler is None else scheduler},
+                         not_causes=[unc.per_run_seed] if unc.per_run_seed else [])
 
 
 def _spearman(x: np.ndarray, y: np.ndarray) -> float:
@@ -228,8 +230,11 @@ def _spearman(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], out_dir: Path,
-                  timing: dict) -> dict:
-    """runs.csv, summary.json, summary.md and figures from all the rows of a campaign."""
+                  timing: dict, not_causes: list[str] = ()) -> dict:
+    """runs.csv, summary.json, summary.md and figures from all the rows of a campaign.
+
+    not_causes: parameters left out of the influence ranking (a per-run noise seed).
+    """
     tracks = [t.name for t in sc.system.tracking]
     cols = ["index", "status", "success", "scheme"] + [f"max_abs_{n}" for n in tracks] + \
            [f"{n}_err_{k}" for n in tracks for k in ("min", "max")] + [f"iae_{n}" for n in tracks] + \
@@ -267,7 +272,8 @@ def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], 
             summary[f"max_abs_{name}_percentiles"] = {p: float(np.percentile(vals, p)) for p in (50, 90, 99, 100)}
         influence[name] = sorted(
             ((abs(_spearman(np.array([float(r["parameters"].get(p, math.nan)) for r in completed]), vals)), p)
-             for p in parameters if completed and all(isinstance(r["parameters"].get(p), (int, float))
+             for p in parameters if p not in not_causes and completed
+             and all(isinstance(r["parameters"].get(p), (int, float))
                                                       for r in completed)), reverse=True)[:3]
         summary[f"most_influential_on_{name}"] = [[p, rho] for rho, p in influence[name]]
     worst_key = f"max_abs_{tracks[-1]}" if tracks else None
