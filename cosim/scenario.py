@@ -198,6 +198,14 @@ def scenario_dirs() -> list[Path]:
     return [Path.cwd() / "scenarios", Path(__file__).resolve().parent.parent / "scenarios"]
 
 
+def is_scenario(path: Path) -> bool:
+    """Whether a TOML file is a scenario (it names a system), not a system or uncertainty file."""
+    try:
+        return "system" in tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False
+
+
 def find_scenario(name_or_file: str) -> Path:
     """A scenario file from a path or a name like 'nominal'."""
     p = Path(name_or_file)
@@ -209,8 +217,7 @@ def find_scenario(name_or_file: str) -> Path:
         candidate = d / f"{name_or_file}.toml"
         if candidate.is_file():
             return candidate
-    known = sorted({f.stem for d in scenario_dirs() if d.is_dir() for f in d.glob("*.toml")
-                    if not f.stem.endswith("-system")})
+    known = sorted({f.stem for d in scenario_dirs() if d.is_dir() for f in d.glob("*.toml") if is_scenario(f)})
     raise ConfigError(f"no scenario '{name_or_file}' (known: {', '.join(known) or 'none'})")
 
 

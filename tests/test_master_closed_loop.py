@@ -73,7 +73,9 @@ def test_system_file_states_the_controller_contract_of_the_code():
 
 def test_every_scenario_file_loads():
     root = Path(__file__).resolve().parent.parent / "scenarios"
-    names = sorted(p.stem for p in root.glob("*.toml") if not p.stem.endswith("-system"))
+    from cosim.scenario import is_scenario
+
+    names = sorted(p.stem for p in root.glob("*.toml") if is_scenario(p))
     assert names == ["large-maneuver", "nominal", "small-step"]
     for name in names:
         sc = load_scenario(name)
