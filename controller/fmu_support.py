@@ -53,3 +53,63 @@ class ContractSlave(Fmi2Slave):
         super()._set_fmu_state(state)
         if self.law and law_state is not None:
             self.law.set_state(law_state)
+
+
+class LawSlave(ContractSlave):
+    """A controller whose law takes (dt, every contract input) and returns (Phi, delta_e).
+
+    Subclasses give `fields` (name, type, default, doc of every parameter), `internals`
+    (extra outputs), `make_law(values)` and `publish()` (copy the law's internals to outputs).
+    """
+
+    fields = staticmethod(lambda: [])
+    internals: dict[str, str] = {}
+
+    def __init__(self, **kwargs):
+        from pythonfmu import Integer, String
+
+        super().__init__(**kwargs)
+        kinds = {float: Real, int: Integer, str: String}
+        for name, kind, default, doc in self.fields():
+            setattr(self, name, kind(self.baked.get(name, default)))
+            self.register_variable(kinds[kind](name, description=doc, **PARAMETER))
+        self.register_contract(self.internals)
+
+    def make_law(self, values: dict):
+        raise NotImplementedError
+
+    def publish(self) -> None:
+        pass
+
+    def exit_initialization_mode(self):
+        from pythonfmu.enums import Fmi2Status
+
+        values = {name: getattr(self, name) for name, *_ in self.fields()}
+        try:
+            self.law = self.make_law(values)
+        except ValueError as exc:
+            self.log(str(exc), Fmi2Status.error)
+            raise
+        self.Phi, self.delta_e = self.Phi_trim, self.delta_e_trim  # bumpless: trim until the first sample
+        self.publish()
+
+    def do_step(self, current_time, step_size):
+        import math
+
+        from pythonfmu.enums import Fmi2Status
+
+        meas = [getattr(self, n) for n in contract.CONTRACT_INPUTS]
+        bad = [n for n, x in zip(contract.CONTRACT_INPUTS, meas) if not math.isfinite(x)]
+        if bad:
+            self.log(f"non-finite input {', '.join(bad)} at t={current_time}", Fmi2Status.discard)
+            return False
+        if not (math.isfinite(step_size) and step_size > 0):
+            self.log(f"step size must be positive, got {step_size}", Fmi2Status.error)
+            return False
+        try:
+            self.Phi, self.delta_e = self.law.step(step_size, *meas)
+        except (FloatingPointError, OverflowError, ValueError) as exc:
+            self.log(f"t={current_time}: {exc}", Fmi2Status.discard)
+            return False
+        self.publish()
+        return True
