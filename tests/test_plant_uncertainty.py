@@ -72,3 +72,16 @@ def test_without_lag_the_command_acts_at_once(make_instance):
 def test_invalid_uncertainty_parameters_are_refused(make_instance, name, value):
     with pytest.raises(FMICallException):
         make_instance("cs", **{name: value})
+
+
+def test_an_actuator_lag_shorter_than_the_solver_step_stays_stable(make_instance):
+    # RK4 at the default 1 ms internal step is unstable for tau below 0.36 ms; the plant shortens
+    # its internal step to the time constant instead.
+    inst = make_instance("cs", tau_delta_e=1e-4)
+    de0 = inst.get("delta_e_applied")[0]
+    inst.set(delta_e=de0 + 0.01)
+    t = 0.0
+    for _ in range(20):
+        inst.fmu.doStep(t, 1e-3)
+        t += 1e-3
+    assert inst.get("delta_e_applied")[0] == pytest.approx(de0 + 0.01, abs=1e-9)

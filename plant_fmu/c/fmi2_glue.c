@@ -502,7 +502,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         return fail(inst, "fmi2DoStep: currentCommunicationPoint %.17g differs from the FMU's time %.17g",
                     currentCommunicationPoint, inst->d.time);
 
-    h = inst->d.r[MODEL_SOLVER_STEP_VR];
+    h = fmin(inst->d.r[MODEL_SOLVER_STEP_VR], model_max_step(inst->d.r));
     t = currentCommunicationPoint;
     t_end = currentCommunicationPoint + communicationStepSize;
     while (t < t_end) {

@@ -50,6 +50,10 @@ int model_check_state(const double *r, const double *x, char reason[MODEL_REASON
  * reason if x is outside the envelope or a derivative is not finite. */
 int model_derivatives(const double *r, const double *x, double *dx, char reason[MODEL_REASON_SIZE]);
 
+/* The largest internal step the explicit solver may take with these parameters (for stiff
+ * parts of the model); a large number when the solver step parameter alone decides. */
+double model_max_step(const double *r);
+
 /* Fill the calculated variables of r (outputs and derivatives) from the states and inputs in r, at time. */
 void model_outputs(double *r, double time);
 

@@ -161,6 +161,16 @@ int model_derivatives(const double *r, const double *x, double *dx, char reason[
     return 0;
 }
 
+double model_max_step(const double *r)
+{
+    /* A first-order lag is stiff for RK4 once its time constant nears the step (stable only for
+     * h < 2.78 tau): keep the internal step at most one time constant. */
+    double h = 1e300;
+    if (P(tau_Phi) > 0) h = fmin(h, P(tau_Phi));
+    if (P(tau_delta_e) > 0) h = fmin(h, P(tau_delta_e));
+    return h;
+}
+
 void model_outputs(double *r, double time)
 {
     Aero a;
