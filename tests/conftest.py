@@ -138,9 +138,15 @@ def nominal_runs(build_dir, tmp_path_factory):
     return runs
 
 
+MISBEHAVING = {"hfv_test_crashing_controller": ("crash", "CrashingController"),
+               "hfv_test_discarding_controller": ("discard", "DiscardingController"),
+               "hfv_test_hanging_controller": ("hang", "HangingController"),
+               "hfv_test_half_controller": ("half", "HalfController")}
+
+
 @pytest.fixture(scope="session")
 def test_fmu(tmp_path_factory):
-    """Build one of the test controller FMUs in tests/fmus/ (by script stem), once per session.
+    """Build one of the misbehaving test controller FMUs (tests/fmus/misbehaving_controller.py), once.
 
     In a fresh interpreter: after Python FMUs ran in this one, `import pythonfmu` finds the copy
     bundled in an FMU, which lacks the binaries the builder packs.
@@ -148,16 +154,20 @@ def test_fmu(tmp_path_factory):
     import subprocess
     import sys
 
+    template = (Path(__file__).parent / "fmus" / "misbehaving_controller.py").read_text()
     built: dict[str, Path] = {}
 
-    def make(stem: str) -> Path:
-        if stem not in built:
-            dest = tmp_path_factory.mktemp(stem)
-            subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
-                            str(Path(__file__).parent / "fmus" / f"{stem}.py"), "--dest", str(dest)],
+    def make(module: str) -> Path:
+        if module not in built:
+            mode, cls = MISBEHAVING[module]
+            dest = tmp_path_factory.mktemp(module)
+            script = dest / "src" / f"{module}.py"
+            script.parent.mkdir()
+            script.write_text(template.replace('MODE = "crash"', f'MODE = "{mode}"')
+                              .replace("MisbehavingController", cls))
+            subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "--dest", str(dest)],
                            check=True, capture_output=True)
-            (fmu,) = dest.glob("*.fmu")
-            built[stem] = fmu
-        return built[stem]
+            built[module] = dest / f"{cls}.fmu"
+        return built[module]
 
     return make
