@@ -298,10 +298,13 @@ def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], 
         if influence.get(name):
             lines.append(f"  - most influential (|Spearman rho|): "
                          + ", ".join(f"{p} ({rho:.2f})" for rho, p in influence[name]))
-    lines += ["", "Worst completed runs:", ""]
+    lines += ["", "Worst completed runs (with the parameters that matter most; all of them in summary.json):", ""]
+    top = [p for name in tracks for _, p in influence.get(name, [])]
     for r in worst:
-        lines.append(f"- run {r['index']}: " + ", ".join(f"max abs({t}~) = {r.get(f'max_abs_{t}'):.4g}"
-                                                         for t in tracks))
+        shown = ", ".join(f"{p} = {r['parameters'][p]:.4g}" for p in dict.fromkeys(top) if p in r["parameters"])
+        lines.append(f"- run {r['index']} ({r.get('scheme')}): "
+                     + ", ".join(f"max abs({t}~) = {r.get(f'max_abs_{t}'):.4g}" for t in tracks)
+                     + (f"; {shown}" if shown else ""))
     if failed:
         lines += ["", "Runs that did not complete:", ""]
         lines += [f"- run {r['index']}: {r.get('status')}: {r.get('reason', '')}" for r in failed[:20]]
