@@ -331,8 +331,18 @@ def _figures(sc, rows, completed, influence, out_dir: Path, controller: str) -> 
             vals = [r[f"max_abs_{name}"] for r in completed]
             ax.hist(vals, bins=min(30, max(5, len(vals) // 4)), color="tab:blue", alpha=0.8)
             if name in sc.bounds:
-                ax.axvline(max(abs(b) for b in sc.bounds[name]), color="tab:red", ls="--", label="bound")
-                ax.legend(fontsize=8)
+                lo, hi = sc.bounds[name]
+                top = max(vals) * 1.15
+                shown = False
+                for b, style, what in ((hi, "--", "upper bound"), (abs(lo), ":", "abs(lower bound)")):
+                    if b <= top:
+                        ax.axvline(b, color="tab:red", ls=style, label=f"{what} {b:g}")
+                        shown = True
+                if not shown:
+                    ax.text(0.98, 0.95, f"bounds [{lo:g}, {hi:g}] off the scale", transform=ax.transAxes,
+                            ha="right", va="top", fontsize=8, color="tab:red")
+                else:
+                    ax.legend(fontsize=8)
             ax.set_xlabel(f"max abs({name}~)")
             ax.set_ylabel("runs")
         fig.suptitle(f"{sc.name}, {controller}: {len(completed)} completed of {len(rows)} runs", fontsize=10)
