@@ -1,4 +1,4 @@
-"""The `hfv-cosim` command line: run a scenario, build and trim the plant, export SSP, benchmark."""
+"""The `hfv-cosim` command line: run, compare, gate and campaign controllers; build and trim the plant; SSP; bench."""
 
 from __future__ import annotations
 
