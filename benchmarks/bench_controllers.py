@@ -8,7 +8,6 @@ Prints µs per step and what is left of a 1 kHz frame (1000 µs).
 from __future__ import annotations
 
 import argparse
-import ctypes
 import time
 
 import numpy as np

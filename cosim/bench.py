@@ -75,12 +75,14 @@ def _libcosim(ssp: Path, seconds: float, step: float) -> float:
 
 
 def measure(scenario: str = "nominal", controller: str | None = None, seconds: float = 10.0, repeat: int = 3,
-            build_dir="build/fmus") -> tuple[dict[str, float], dict[str, str]]:
+            build_dir=None) -> tuple[dict[str, float], dict[str, str]]:
     """Best-of-`repeat` µs per macro step for every contender, and why those that could not run failed."""
     from .run import prepare
     from .ssp import export_ssp
 
-    sc, master = prepare(scenario, controller=controller, build_dir=build_dir)
+    from . import catalog
+
+    sc, master = prepare(scenario, controller=controller, build_dir=build_dir or catalog.DEFAULT_BUILD_DIR)
     step = sc.step
     results: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="hfv-bench-") as tmp:

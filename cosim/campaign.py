@@ -15,38 +15,32 @@ import hashlib
 import json
 import math
 import os
-import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import catalog
+from .isolation import run_child
 from .master import ConfigError
 from .results import atomic_file, write_json
 from .scenario import load_scenario, to_system
 from .uncertainty import load_uncertainty
 
-METRIC_KEYS = ("status", "reason", "end_time", "wall_time", "us_per_step")
+
+def campaign_key(scenario: str, controller: str, seed: int, stop_time: float | None, uncertainty_text: str,
+                 fmu_hashes: list[str]) -> str:
+    """What makes two campaigns the same campaign (and so resumable), hashed."""
+    h = hashlib.sha256(json.dumps([scenario, controller, seed, stop_time, uncertainty_text,
+                                   sorted(fmu_hashes)]).encode())
+    return h.hexdigest()[:16]
 
 
-@dataclass
-class CampaignSpec:
-    """Everything that makes two campaigns the same campaign (and so resumable)."""
-
-    scenario: str
-    controller: str
-    uncertainty: str
-    seed: int
-    stop_time: float | None
-
-    def key(self, fmu_hashes: list[str], uncertainty_text: str) -> str:
-        h = hashlib.sha256(json.dumps([self.scenario, self.controller, self.seed, self.stop_time,
-                                       uncertainty_text, sorted(fmu_hashes)]).encode())
-        return h.hexdigest()[:16]
+def flat_parameters(overrides: dict[str, dict]) -> dict:
+    """{fmu: {var: value}} as {'fmu.var': value}."""
+    return {f"{fmu}.{k}": v for fmu, values in overrides.items() for k, v in values.items()}
 
 
 def _fmu_cache() -> Path:
@@ -69,23 +63,15 @@ def run_task(task: dict, *blobs: bytes) -> dict:
     """Run one campaign sample on this worker, in a child process; returns its row."""
     t0 = time.perf_counter()
     paths = {sha: str(materialize(sha, blob)) for sha, blob in zip(task["fmu_shas"], blobs)}
-    payload = dict(task, fmu_paths=paths)
-    row = {"index": task["index"], "parameters": task["flat_parameters"], "scheme": task["scheme"],
+    row = {"index": task["index"], "parameters": flat_parameters(task["overrides"]), "scheme": task["scheme"],
            "host": os.uname().nodename, "pid": os.getpid()}
-    try:
-        proc = subprocess.run([sys.executable, "-m", "cosim.campaign_run"], input=json.dumps(payload),
-                              capture_output=True, text=True, timeout=task["timeout"])
-    except subprocess.TimeoutExpired:
-        row.update(status="timeout", reason=f"no result after {task['timeout']:g} s (hung or too slow)",
-                   wall_time=time.perf_counter() - t0)
-        return row
-    if proc.returncode == 0 and proc.stdout.strip():
-        row.update(json.loads(proc.stdout.strip().splitlines()[-1]))
-    elif proc.returncode < 0:
-        row.update(status="crashed", reason=f"the run's process died of signal {-proc.returncode}")
+    child = run_child([sys.executable, "-m", "cosim.campaign_run"], input=json.dumps(dict(task, fmu_paths=paths)),
+                      timeout=task["timeout"])
+    if child.returncode == 0 and child.stdout.strip():
+        row.update(json.loads(child.stdout.strip().splitlines()[-1]))
     else:
-        lines = proc.stderr.strip().splitlines()
-        row.update(status="error", reason=lines[-1] if lines else f"exit code {proc.returncode}")
+        status, reason = child.failure()
+        row.update(status=status, reason=reason)
     row["wall_time"] = time.perf_counter() - t0
     return row
 
@@ -132,7 +118,8 @@ def success(row: dict, bounds: dict[str, tuple[float, float]]) -> bool:
 
 def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str, out_dir: Path | str,
                  seed: int = 0, workers: int = 2, scheduler: str | None = None, timeout: float = 600.0,
-                 stop_time: float | None = None, build_dir: str = "build/fmus", progress=None) -> dict:
+                 stop_time: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
+                 progress=None) -> dict:
     """Run (or resume) the campaign into out_dir and return its summary."""
     if not (isinstance(samples, int) and samples >= 1):
         raise ConfigError(f"--samples must be a positive integer, got {samples}")
@@ -148,15 +135,14 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
                      for v in f.md.modelVariables if v.causality == "parameter"}
               for name, f in master.fmus.items()}
     expanded = unc.expand(starts)
-    blobs, shas, comp_fmu = {}, [], {}
+    blobs, comp_fmu = {}, {}
     for comp in system.components:
         data = Path(comp.fmu).read_bytes()
         sha = hashlib.sha256(data).hexdigest()
         blobs[sha] = data
         comp_fmu[comp.name] = sha
     shas = sorted(blobs)
-    spec = CampaignSpec(str(sc.path), controller, str(unc.path), seed, stop_time)
-    key = spec.key(shas, unc.path.read_text())
+    key = campaign_key(str(sc.path), controller, seed, stop_time, unc.path.read_text(), shas)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     manifest = out_dir / "campaign.json"
@@ -182,8 +168,7 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
     tasks = []
     for i in todo:
         overrides, scheme = unc.draw(seed, i, expanded)
-        flat = {f"{fmu}.{k}": v for fmu, values in overrides.items() for k, v in values.items()}
-        tasks.append(dict(base, index=i, overrides=overrides, flat_parameters=flat, scheme=scheme or sc.scheme))
+        tasks.append(dict(base, index=i, overrides=overrides, scheme=scheme or sc.scheme))
     ok_count = sum(success(r, sc.bounds) for r in done.values())
     t_start = time.perf_counter()
     if tasks:
@@ -200,7 +185,7 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
                 try:
                     row = fut.result()
                 except Exception as exc:  # the worker died under this run (twice): the run failed
-                    row = {"index": t["index"], "parameters": t["flat_parameters"], "scheme": t["scheme"],
+                    row = {"index": t["index"], "parameters": flat_parameters(t["overrides"]), "scheme": t["scheme"],
                            "status": "worker-lost", "reason": f"{type(exc).__name__}: {str(exc).splitlines()[0]}"}
                 row["success"] = success(row, sc.bounds)
                 _append(runs_file, row)
@@ -296,7 +281,7 @@ def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], 
             lines.append(f"- max abs({name}~) over completed runs: median {pct[50]:.4g}, 90 % {pct[90]:.4g}, "
                          f"99 % {pct[99]:.4g}, worst {pct[100]:.4g}")
         if influence.get(name):
-            lines.append(f"  - most influential (|Spearman rho|): "
+            lines.append("  - most influential (|Spearman rho|): "
                          + ", ".join(f"{p} ({rho:.2f})" for rho, p in influence[name]))
     lines += ["", "Worst completed runs (with the parameters that matter most; all of them in summary.json):", ""]
     top = [p for name in tracks for _, p in influence.get(name, [])]

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from plant_fmu.build import DEFAULT_OUT as DEFAULT_BUILD_DIR  # every FMU is built beside the plant
+
 from .master import ConfigError
 
-DEFAULT_BUILD_DIR = Path("build/fmus")
 CONTROLLERS = {
     "sacd": "SACD controller of Bu and Qi (2022), the printed laws (variant 'paper')",
     "sacd-improved": "SACD controller, variant 'improved' (sign-correct critics, control-effectiveness scaling)",

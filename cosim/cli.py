@@ -258,11 +258,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return bench_main(args)
 
 
+def _add_build_dir(p: argparse.ArgumentParser) -> None:
+    from .catalog import DEFAULT_BUILD_DIR
+
+    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", str(DEFAULT_BUILD_DIR)),
+                   help=f"where the FMUs are built on first use (default {DEFAULT_BUILD_DIR}, "
+                        "or the environment's HFV_COSIM_BUILD_DIR)")
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hfv-cosim", description=__doc__)
     sub = parser.add_subparsers(dest="command")
 
-    from .catalog import CONTROLLERS, DEFAULT_CONTROLLER
+    from .catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER
+    from .scenario import PROJECT_SCENARIOS
 
     p = sub.add_parser("run", help="run a scenario (the default job): result.csv, metrics.json, figures")
     p.add_argument("--scenario", default="nominal", help="scenario name in scenarios/ or a TOML file (default nominal)")
@@ -276,7 +285,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="FMU.VAR=VALUE",
                    help="override a parameter of one FMU (repeatable), e.g. controller.kh1=35")
     p.add_argument("--out", help="output directory (default results/SCENARIO)")
-    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
+    _add_build_dir(p)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=cmd_run)
 
@@ -285,7 +294,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
     p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
     p.add_argument("--out", required=True, help="the .ssp file to write")
-    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
+    _add_build_dir(p)
     p.set_defaults(func=cmd_export_ssp)
 
     p = sub.add_parser("compare", help="run several controllers on one scenario, each in its own process")
@@ -298,13 +307,12 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="runs at the same time (default 1)")
     p.add_argument("--timeout", type=float, help="seconds after which a run counts as hung")
     p.add_argument("--out", help="output directory (default results/compare-SCENARIO)")
-    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"),
-                   help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
+    _add_build_dir(p)
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("check-controller", help="does an FMU obey the controller contract? lists every violation")
     p.add_argument("fmu", help="the FMU to check")
-    p.add_argument("--system", default=str(Path(__file__).resolve().parent.parent / "scenarios" / "hfv-system.toml"),
+    p.add_argument("--system", default=str(PROJECT_SCENARIOS / "hfv-system.toml"),
                    help="system file whose contract applies (default scenarios/hfv-system.toml)")
     p.add_argument("--role", default="controller", help="which contract of the system file (default controller)")
     p.set_defaults(func=cmd_check_controller)
@@ -319,8 +327,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
     p.add_argument("--junit", help="write a JUnit XML report here")
     p.add_argument("--out", help="where the run's files go (default results/gate-CONTROLLER-SCENARIO)")
-    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"),
-                   help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
+    _add_build_dir(p)
     p.set_defaults(func=cmd_gate)
 
     p = sub.add_parser("campaign", help="Monte Carlo robustness campaign on Dask (resumable)")
@@ -328,8 +335,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default="sacd", help="controller name or FMU (default sacd)")
     p.add_argument("--samples", type=int, required=True, help="number of runs")
     p.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
-    p.add_argument("--uncertainty", default=str(Path(__file__).resolve().parent.parent / "scenarios"
-                                                / "uncertainty-default.toml"),
+    p.add_argument("--uncertainty", default=str(PROJECT_SCENARIOS / "uncertainty-default.toml"),
                    help="uncertainty file (default scenarios/uncertainty-default.toml)")
     group = p.add_mutually_exclusive_group()
     group.add_argument("--workers", type=int, default=2, help="local Dask worker processes (default 2)")
@@ -337,8 +343,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=600.0, help="seconds after which a run counts as hung")
     p.add_argument("--stop-time", type=float, help="end time of every run (default: the scenario's)")
     p.add_argument("--out", help="output directory (default results/campaign-SCENARIO-CONTROLLER)")
-    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"),
-                   help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
+    _add_build_dir(p)
     p.set_defaults(func=cmd_campaign)
 
     p = sub.add_parser("bench", help="us per macro step: bare FMI calls, this master, FMPy's simulate_ssp, libcosim")
@@ -346,11 +351,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement (default 10)")
     p.add_argument("--repeat", type=int, default=3, help="repetitions, the best is reported (default 3)")
-    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the FMUs are built on first use (env HFV_COSIM_BUILD_DIR)")
+    _add_build_dir(p)
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("build", help="build HfvPlant.fmu (native FMI 2.0, CS and ME)")
-    p.add_argument("--out", default="build/fmus", help="output directory (default: build/fmus)")
+    p.add_argument("--out", default=str(DEFAULT_BUILD_DIR), help=f"output directory (default: {DEFAULT_BUILD_DIR})")
     p.set_defaults(func=cmd_build)
 
     p = sub.add_parser("trim", help="level-flight trim from the plant FMU's own derivatives")
@@ -358,7 +363,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--h", type=float, default=85000.0, help="altitude, ft (default 85000)")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="override a plant parameter")
     p.add_argument("--fmu", help="plant FMU to trim (default: the built one)")
-    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", "build/fmus"), help="where the plant FMU is built on first use (env HFV_COSIM_BUILD_DIR)")
+    _add_build_dir(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_trim)
     return parser

@@ -14,7 +14,6 @@ import io
 import json
 import math
 import os
-import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -22,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import catalog
+from .isolation import run_child
 from .master import ConfigError
 from .results import atomic_file
 from .scenario import load_scenario
@@ -58,25 +59,19 @@ def _run_one(label: str, controller: str, scenario: str, out_dir: Path, extra: l
              build_dir: str) -> Entry:
     cmd = [sys.executable, "-m", "cosim.cli", "run", "--scenario", scenario, "--controller", controller,
            "--out", str(out_dir), "--build-dir", build_dir, *extra]
-    env = dict(os.environ, HFV_COSIM_BUILD_DIR=build_dir)
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-        code, err = proc.returncode, proc.stderr.strip().splitlines()
-    except subprocess.TimeoutExpired:
-        return Entry(label, controller, out_dir, {"status": "timeout", "reason": f"no result after {timeout:g} s"}, -1)
+    child = run_child(cmd, timeout=timeout, env=dict(os.environ, HFV_COSIM_BUILD_DIR=build_dir))
     metrics_file = out_dir / "metrics.json"
-    if code in (0, 1) and metrics_file.exists():
-        return Entry(label, controller, out_dir, json.loads(metrics_file.read_text()), code)
-    if code < 0:
-        reason = f"the run's process died of signal {-code}"
-    else:
-        reason = err[-1] if err else f"exit code {code}"
-    return Entry(label, controller, out_dir, {"status": "crashed" if code < 0 else "error", "reason": reason}, code)
+    if child.returncode in (0, 1) and metrics_file.exists():  # 1: the run ended early, with its results
+        return Entry(label, controller, out_dir, json.loads(metrics_file.read_text()), child.returncode)
+    status, reason = child.failure()
+    return Entry(label, controller, out_dir, {"status": status, "reason": reason},
+                 -1 if child.returncode is None else child.returncode)
 
 
 def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: float | None = None,
             scheme: str | None = None, stop_time: float | None = None, jobs: int = 1,
-            timeout: float | None = None, build_dir: str = "build/fmus", progress=None) -> list[Entry]:
+            timeout: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
+            progress=None) -> list[Entry]:
     """Run every controller on the scenario in its own process and write the comparison into out_dir."""
     sc = load_scenario(scenario)  # fail early, in this process, on a bad scenario
     if not controllers:
@@ -88,9 +83,8 @@ def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: fl
             extra += [flag, str(value)]
     taken: set[str] = set()
     plan = [(_label(c, taken), c) for c in controllers]
+    build_dir = str(build_dir)
     # Build the shared FMUs once, here, rather than racing in every run.
-    from . import catalog
-
     for _, c in plan:
         if not c.endswith(".fmu") and c in catalog.CONTROLLERS:
             catalog.controller(c, build_dir)

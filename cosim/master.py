@@ -299,7 +299,8 @@ class Master:
             raise ConfigError(f"start and stop time must be finite, got {start_time}, {stop_time}")
         span = stop_time - start_time
         if span < step * (1 - 1e-9):
-            raise ConfigError(f"stop time {stop_time} is less than one step ({step}) after the start {start_time}")
+            raise ConfigError(f"stop time {stop_time} s is shorter than one step ({step} s) after the start "
+                              f"{start_time} s")
         if not (isinstance(record_every, int) and record_every >= 1):
             raise ConfigError(f"record_every must be a positive integer, got {record_every}")
         n_steps = int(math.floor(span / step + 1e-9))
@@ -457,12 +458,12 @@ class Master:
                         return self._failure(f, s, "fmi2SetReal", t), k
                 s = do_step(handle, t, dt, 1)
                 if s > 1:  # a Warning is in the FMU's log; the run goes on
-                    return self._failure(f, s, "fmi2DoStep", t, dt), k
+                    return self._failure(f, s, "fmi2DoStep", t), k
             if (k + 1) % every == 0:
                 row = self._record(rec_plan, values, times, row, t + dt)
         return None, k1
 
-    def _failure(self, f: _Loaded, status: int, call: str, t: float, dt: float = 0.0) -> tuple[str, str]:
+    def _failure(self, f: _Loaded, status: int, call: str, t: float) -> tuple[str, str]:
         name = STATUS[status] if 0 <= status < len(STATUS) else str(status)
         message = f.message() or f"{call} returned {name}"
         if status == 2:

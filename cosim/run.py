@@ -68,8 +68,6 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                  overrides: dict[str, dict] | None = None) -> RunOutput:
     """Run a scenario and write result.csv, metrics.json and the figures into out_dir."""
     sc, master = prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every, overrides)
-    if sc.stop_time - sc.start_time < sc.step * (1 - 1e-9):
-        raise ConfigError(f"{sc.path}: stop time {sc.stop_time} s is shorter than one step ({sc.step} s)")
     result = master.run(sc.stop_time, sc.step, sc.scheme, sc.start_time, sc.record_every, progress)
     out_dir = Path(out_dir)
     metrics = run_metrics(result, sc.system.tracking, sc.system.commands)

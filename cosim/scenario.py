@@ -18,6 +18,7 @@ from typing import Any, Callable
 from .master import SCHEMES, Component, ConfigError, Contract, System
 
 BUILTIN = "builtin:"
+PROJECT_SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"  # the project's own files
 
 
 @dataclass
@@ -195,7 +196,7 @@ def _pairs(table: "_Reader", path: Path, where: str) -> dict[str, tuple[float, f
 
 def scenario_dirs() -> list[Path]:
     """Where scenario names are looked up: ./scenarios, then the project's own."""
-    return [Path.cwd() / "scenarios", Path(__file__).resolve().parent.parent / "scenarios"]
+    return [Path.cwd() / "scenarios", PROJECT_SCENARIOS]
 
 
 def is_scenario(path: Path) -> bool:

@@ -43,7 +43,7 @@ def test_fmpy_reads_the_ssd_with_schema_validation(exported):
 
 
 def test_libcosim_runs_the_exported_ssp_and_matches_our_jacobi_run(exported):
-    libcosimpy = pytest.importorskip("libcosimpy")  # noqa: F841
+    pytest.importorskip("libcosimpy")
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
