@@ -58,6 +58,7 @@ def _build(script_name: str, out: Path, extra_files: dict[str, str] | None = Non
     pythonfmu (without the binaries the builder packs) and of the laws on sys.path and in sys.modules."""
     import subprocess
 
+    out = Path(out).resolve()  # the builder runs in the project directory, not the caller's
     with tempfile.TemporaryDirectory(prefix="hfv-ctrl-args-") as tmp:
         extra = Path(tmp) / "extra.json"
         extra.write_text(json.dumps(extra_files or {}))

@@ -129,3 +129,12 @@ def test_saved_state_includes_the_hidden_law_state(name, request):
     for k in range(10, 20):
         s.fmu.doStep(k * 1e-3, 1e-3)
     assert s.get(*watch) == first
+
+
+def test_a_relative_build_directory_is_the_callers(tmp_path, monkeypatch):
+    from controller.build import build_reference
+
+    monkeypatch.chdir(tmp_path)  # not the project directory, where the builder's child process runs
+    fmu = build_reference("rel/fmus")
+    assert fmu == __import__("pathlib").Path("rel/fmus/HfvReference.fmu")
+    assert (tmp_path / "rel" / "fmus" / "HfvReference.fmu").is_file()
