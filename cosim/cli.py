@@ -219,7 +219,7 @@ def cmd_gate(args: argparse.Namespace) -> int:
             raise CliError(f"the bound on {name}~ must be a non-negative number, got {value}")
     out_dir = Path(args.out or f"results/gate-{Path(args.controller).stem}-{Path(args.scenario).stem}")
     out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step, scheme=args.scheme,
-                       build_dir=args.build_dir, figures=False)
+                       stop_time=args.stop_time, build_dir=args.build_dir, figures=False)
     unknown = [n for n in bounds if f"{n}_err_min" not in out.metrics]
     if unknown:
         raise CliError(f"the scenario tracks no signal named {', '.join(unknown)}")
@@ -325,6 +325,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-err", action="append", metavar="NAME=X", help="bound on any tracked signal")
     p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
+    p.add_argument("--stop-time", type=float, help="end time in s (default: the scenario's)")
     p.add_argument("--junit", help="write a JUnit XML report here")
     p.add_argument("--out", help="where the run's files go (default results/gate-CONTROLLER-SCENARIO)")
     _add_build_dir(p)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import ctypes
 import math
-import shutil
 import time
 from ctypes import c_double, c_int, c_size_t, c_void_p
 from dataclasses import dataclass, field
@@ -25,6 +24,7 @@ from typing import Callable
 import numpy as np
 
 from .fmi2_ctypes import STATUS, LastSuccessfulTime, LogCapture, Terminated, binary_path
+from .fmu_library import release_python_state, remove_unpacked, unload
 
 SCHEMES = ("gauss-seidel", "jacobi")
 
@@ -120,6 +120,8 @@ class _Loaded:
         self.slave = None
         self.initialized = False  # entered initialization mode: terminate before freeing
         self.unzip_dir: str | None = None
+        self.library: Path | None = None
+        self.lib: ctypes.CDLL | None = None
         self.log = LogCapture()
 
     def var(self, name: str, where: str, causality: tuple[str, ...], role: str):
@@ -137,23 +139,26 @@ class _Loaded:
 
         self.unzip_dir = extract(str(self.path))
         ident = self.md.coSimulation.modelIdentifier
-        if not binary_path(self.unzip_dir, ident).exists():
+        self.library = binary_path(self.unzip_dir, ident)
+        if not self.library.exists():
             raise ConfigError(f"FMU '{self.name}' ({self.path.name}) has no linux64 binary")
-        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident,
-                               instanceName=self.name)
+        slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident,
+                          instanceName=self.name)
+        self.lib = ctypes.CDLL(str(self.library))  # same library, our own signatures and reference
         # Log what the FMU reports about warnings and failures, not its debug chatter.
         status_categories = [c.name for c in self.md.logCategories if c.name.startswith("logStatus")]
         try:
-            self.slave.instantiate(callbacks=self.log.callbacks, loggingOn=bool(status_categories))
+            slave.instantiate(callbacks=self.log.callbacks, loggingOn=bool(status_categories))
         except Exception as exc:  # FMPy raises a bare Exception when fmi2Instantiate returns NULL
-            self.slave = None
+            slave.freeLibrary()
             raise ConfigError(f"FMU '{self.name}' ({self.path.name}) failed to instantiate: "
                               f"{self.message() or exc}") from None
+        self.slave = slave
         if status_categories:
             self.slave.setDebugLogging(True, status_categories)
         self.slave.setupExperiment(startTime=start, stopTime=stop)
         self.handle = self.slave.component
-        lib = ctypes.CDLL(str(binary_path(self.unzip_dir, ident)))  # same library, our own signatures
+        lib = self.lib
         self.get_real = lib.fmi2GetReal
         self.set_real = lib.fmi2SetReal
         self.do_step = lib.fmi2DoStep
@@ -170,6 +175,12 @@ class _Loaded:
         return self.log.last(1)
 
     def close(self) -> None:
+        """Terminate and free the instance, release the library, then remove the unpacked folder.
+
+        The order matters (cosim/fmu_library.py): a pythonfmu library's interpreter
+        helper is released after its instance is freed and while the library is still
+        ours, and the folder goes only once nothing of the library is mapped.
+        """
         from fmpy.fmi1 import FMICallException
 
         if self.slave is not None:
@@ -179,12 +190,17 @@ class _Loaded:
                 except (FMICallException, OSError):
                     pass  # an FMU in the error or terminated state: freeing it is all that is left
             if getattr(self.slave, "component", None):
-                self.slave.freeInstance()
+                self.slave.freeInstance()  # also drops FMPy's reference to the library
+            else:
+                self.slave.freeLibrary()
             self.slave = None
             self.initialized = False
-        if self.unzip_dir:
-            shutil.rmtree(self.unzip_dir, ignore_errors=True)
-            self.unzip_dir = None
+        if self.lib is not None:
+            release_python_state(self.lib)
+            unload(self.lib)
+            self.lib = None
+        remove_unpacked(self.unzip_dir, self.library)
+        self.unzip_dir = None
 
 
 class Master:

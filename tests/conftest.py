@@ -9,6 +9,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Model, FMU2Slave
 
+import cosim.fmu_library  # noqa: F401  (releases pythonfmu libraries in order at exit: clean pytest exit)
 from cosim.fmi2_ctypes import LogCapture
 from plant_fmu.build import build
 
