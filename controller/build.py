@@ -63,7 +63,8 @@ def _build(script_name: str, out: Path, extra_files: dict[str, str] | None = Non
         extra = Path(tmp) / "extra.json"
         extra.write_text(json.dumps(extra_files or {}))
         proc = subprocess.run([sys.executable, "-m", "controller.build", script_name, str(out), str(extra)],
-                              capture_output=True, text=True, cwd=HERE.parent)
+                              capture_output=True, text=True, cwd=HERE.parent,
+                              start_new_session=True)  # a Ctrl-C waits for the build, not kills it half-done
     if proc.returncode != 0:
         lines = (proc.stderr or proc.stdout).strip().splitlines()
         raise ControllerBuildError(lines[-1] if lines else f"building {out.name} failed")

@@ -23,9 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from . import catalog
+from .interrupt import INTERRUPT, Interrupt
 from .isolation import run_child
-from .master import ConfigError
-from .results import atomic_file, write_json
+from .master import ConfigError, Master
+from .results import atomic_file, probe_outputs, write_json
 from .scenario import load_scenario, to_system
 from .uncertainty import load_uncertainty
 
@@ -116,25 +117,67 @@ def success(row: dict, bounds: dict[str, tuple[float, float]]) -> bool:
     return True
 
 
+def _collect(client, tasks, blobs, shas, key, samples, finished, ok_count, bounds, runs_file, done, progress,
+             interrupt: Interrupt) -> None:
+    """Submit the tasks and append every row as it comes back, until all are in or Ctrl-C."""
+    from dask.distributed import as_completed
+
+    blob_futures = [client.scatter(blobs[s], broadcast=True, hash=False) for s in shas]
+    futures = {client.submit(run_task, t, *blob_futures, key=f"hfv-run-{key}-{t['index']}", pure=False,
+                             retries=1): t for t in tasks}
+    pending = as_completed(futures)
+    while not pending.is_empty():
+        if interrupt.requested:  # the unfinished runs stay out of runs.jsonl: a resume runs them
+            client.cancel(list(futures))
+            return
+        batch = pending.next_batch(block=False)
+        if not batch:
+            time.sleep(0.05)
+            continue
+        for fut in batch:
+            t = futures.pop(fut)
+            try:
+                row = fut.result()
+            except Exception as exc:  # the worker died under this run (twice): the run failed
+                row = {"index": t["index"], "parameters": flat_parameters(t["overrides"]), "scheme": t["scheme"],
+                       "status": "worker-lost", "reason": f"{type(exc).__name__}: {str(exc).splitlines()[0]}"}
+            if interrupt.requested:
+                continue
+            row["success"] = success(row, bounds)
+            _append(runs_file, row)
+            done[row["index"]] = row
+            finished += 1
+            ok_count += row["success"]
+            if progress:
+                progress(finished, samples, f"success {ok_count}/{finished}")
+
+
 def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str, out_dir: Path | str,
                  seed: int = 0, workers: int = 2, scheduler: str | None = None, timeout: float = 600.0,
                  stop_time: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
-                 progress=None) -> dict:
-    """Run (or resume) the campaign into out_dir and return its summary."""
+                 progress=None, interrupt: Interrupt = INTERRUPT) -> dict:
+    """Run (or resume) the campaign into out_dir and return its summary.
+
+    Ctrl-C stops collecting: the finished runs are in runs.jsonl and the summary, the
+    others are cancelled and run when the same command is given again.
+    """
     if not (isinstance(samples, int) and samples >= 1):
-        raise ConfigError(f"--samples must be a positive integer, got {samples}")
+        raise ConfigError(f"the number of samples must be a positive integer, got {samples}")
     if scheduler is None and not (isinstance(workers, int) and workers >= 1):
-        raise ConfigError(f"--workers must be a positive integer, got {workers}")
+        raise ConfigError(f"the number of workers must be a positive integer, got {workers}")
+    if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
+        raise ConfigError(f"the time limit of a run must be positive and finite, got {timeout}")
     sc = load_scenario(scenario)
+    if stop_time is not None and not (math.isfinite(stop_time) and stop_time - sc.start_time >= sc.step):
+        raise ConfigError(f"the stop time must be at least one step ({sc.step:g} s) after the start "
+                          f"({sc.start_time:g} s), got {stop_time}")
     unc = load_uncertainty(uncertainty)
     system = to_system(sc, catalog.resolver(controller, build_dir), catalog.implied_parameters(controller))
-    from .master import Master
-
+    interrupt.check("while building the FMUs")
     master = Master(system)  # checks the system before anything is sent anywhere
-    starts = {name: {v.name: (float(v.start) if v.start is not None and v.type == "Real" else None)
-                     for v in f.md.modelVariables if v.causality == "parameter"}
-              for name, f in master.fmus.items()}
-    expanded = unc.expand(starts)
+    parameters = {name: {v.name: v for v in f.md.modelVariables if v.causality == "parameter"}
+                  for name, f in master.fmus.items()}
+    expanded = unc.expand(parameters)
     blobs, comp_fmu = {}, {}
     for comp in system.components:
         data = Path(comp.fmu).read_bytes()
@@ -144,7 +187,8 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
     shas = sorted(blobs)
     key = campaign_key(str(sc.path), controller, seed, stop_time, unc.path.read_text(), shas)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    probe_outputs([out_dir / n for n in ("campaign.json", "runs.jsonl", "runs.csv", "summary.json", "summary.md",
+                                         "hist_errors.png")])
     manifest = out_dir / "campaign.json"
     if manifest.exists():
         old = json.loads(manifest.read_text())
@@ -172,28 +216,10 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
     ok_count = sum(success(r, sc.bounds) for r in done.values())
     t_start = time.perf_counter()
     if tasks:
-        from dask.distributed import as_completed
-
         client, cluster = _client(workers, scheduler)
         try:
-            blob_futures = [client.scatter(blobs[s], broadcast=True, hash=False) for s in shas]
-            futures = {client.submit(run_task, t, *blob_futures, key=f"hfv-run-{key}-{t['index']}", pure=False,
-                                     retries=1): t for t in tasks}
-            finished = len(done)
-            for fut in as_completed(futures):
-                t = futures[fut]
-                try:
-                    row = fut.result()
-                except Exception as exc:  # the worker died under this run (twice): the run failed
-                    row = {"index": t["index"], "parameters": flat_parameters(t["overrides"]), "scheme": t["scheme"],
-                           "status": "worker-lost", "reason": f"{type(exc).__name__}: {str(exc).splitlines()[0]}"}
-                row["success"] = success(row, sc.bounds)
-                _append(runs_file, row)
-                done[row["index"]] = row
-                finished += 1
-                ok_count += row["success"]
-                if progress:
-                    progress(finished, samples, f"success {ok_count}/{finished}")
+            _collect(client, tasks, blobs, shas, key, samples, len(done), ok_count, sc.bounds, runs_file, done,
+                     progress, interrupt)
         finally:
             client.close()
             if cluster is not None:

@@ -9,11 +9,45 @@ import os
 import sys
 from pathlib import Path
 
-EXIT_USAGE = 2
+EXIT_OK, EXIT_ENDED_EARLY, EXIT_USAGE, EXIT_BUG = 0, 1, 2, 3
 
 
 class CliError(Exception):
     """A user-facing error: printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the project's contract: a bad option is one line and exit 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"hfv-cosim: error: {self.prog.removeprefix('hfv-cosim').strip() or 'usage'}: "
+                              f"{message}\n")
+
+
+def _number(kind: type, low: float | None = None, strict: bool = False, high: float | None = None):
+    """An argparse type: a finite int or float, at least (strict: above) `low`, at most `high`."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not {'a whole number' if kind is int else 'a number'}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+        if low is not None and (value <= low if strict else value < low):
+            raise argparse.ArgumentTypeError(f"must be {'>' if strict else '>='} {low:g}, got {text}")
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(f"must be <= {high:g}, got {text}")
+        return value
+
+    parse.__name__ = kind.__name__  # argparse names the type in its messages
+    return parse
+
+
+POSITIVE = _number(float, 0.0, strict=True)
+NON_NEGATIVE = _number(float, 0.0)
+POSITIVE_INT = _number(int, 1)
+NON_NEGATIVE_INT = _number(int, 0)
 
 
 def _parse_params(items: list[str]) -> dict[str, float]:
@@ -139,11 +173,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(_summary(out))
     for line in out.result.log[:5]:
         print(f"  log: {line}".splitlines()[0])
+    return _ended(out)
+
+
+def _ended(out) -> int:
+    """Exit code of a finished run_scenario: 1 (with one line why) if it ended early or Ctrl-C came."""
     if out.result.status != "ok":
         print(f"hfv-cosim: run {out.result.status} at t = {out.result.end_time:.6g} s: {out.result.reason}"
               .splitlines()[0], file=sys.stderr)
-        return 1
-    return 0
+        return EXIT_ENDED_EARLY
+    if out.interrupted:
+        print("hfv-cosim: interrupted after the run had completed; some figures may be missing", file=sys.stderr)
+        return EXIT_ENDED_EARLY
+    return EXIT_OK
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
@@ -159,6 +201,7 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare
+    from .interrupt import INTERRUPT
     from .progress import ProgressBar
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
@@ -175,13 +218,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for e in failed:
         print(f"hfv-cosim: {e.label}: {e.status}: {e.metrics.get('reason', '')}".splitlines()[0], file=sys.stderr)
     print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'} and the overlay figures")
-    return 0
+    if INTERRUPT.requested:
+        print("hfv-cosim: compare interrupted; the table holds what had finished", file=sys.stderr)
+        return EXIT_ENDED_EARLY
+    return EXIT_OK
 
 
 def cmd_check_controller(args: argparse.Namespace) -> int:
     from .contract_check import violations
     from .scenario import load_system
 
+    if not Path(args.fmu).is_file():
+        raise CliError(f"{args.fmu}: no such file")
     system = load_system(args.system)
     contract = system.contracts.get(args.role)
     if contract is None:
@@ -200,6 +248,7 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
 def cmd_gate(args: argparse.Namespace) -> int:
     from .gate import cases, write_junit
     from .run import run_scenario
+    from .scenario import load_scenario
 
     bounds = {}
     if args.max_V_err is not None:
@@ -217,25 +266,29 @@ def cmd_gate(args: argparse.Namespace) -> int:
     for name, value in bounds.items():
         if not (math.isfinite(value) and value >= 0):
             raise CliError(f"the bound on {name}~ must be a non-negative number, got {value}")
+    tracked = [t.name for t in load_scenario(args.scenario).system.tracking]
+    unknown = [n for n in bounds if n not in tracked]
+    if unknown:
+        raise CliError(f"--max-err {unknown[0]}: the scenario tracks no signal '{unknown[0]}' "
+                       f"(it tracks {', '.join(tracked) or 'none'})")
     out_dir = Path(args.out or f"results/gate-{Path(args.controller).stem}-{Path(args.scenario).stem}")
     out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step, scheme=args.scheme,
-                       stop_time=args.stop_time, build_dir=args.build_dir, figures=False)
-    unknown = [n for n in bounds if f"{n}_err_min" not in out.metrics]
-    if unknown:
-        raise CliError(f"the scenario tracks no signal named {', '.join(unknown)}")
+                       stop_time=args.stop_time, build_dir=args.build_dir, figures=False,
+                       also_writes=[Path(args.junit)] if args.junit else [])
     all_cases = cases(out.metrics, bounds)
     suite = f"gate {Path(args.controller).stem} on {Path(args.scenario).stem}"
     if args.junit:
         write_junit(args.junit, suite, all_cases)
     for c in all_cases:
         print(f"  {'PASS' if c.passed else 'FAIL'}  {c.name}: {c.message}".splitlines()[0])
-    passed = all(c.passed for c in all_cases)
+    passed = all(c.passed for c in all_cases) and not out.interrupted
     print(f"{suite}: {'passed' if passed else 'FAILED'}")
-    return 0 if passed else 1
+    return EXIT_OK if passed else EXIT_ENDED_EARLY
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
     from .campaign import run_campaign
+    from .interrupt import INTERRUPT
     from .progress import ProgressBar
 
     out = Path(args.out or f"results/campaign-{Path(args.scenario).stem}-{Path(args.controller).stem}")
@@ -249,7 +302,11 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     print((out / "summary.md").read_text())
     print(f"wrote {out}/runs.csv, runs.jsonl, summary.md, summary.json and figures "
           f"({summary['successes']}/{summary['runs']} successful)")
-    return 0
+    if INTERRUPT.requested:
+        print(f"hfv-cosim: campaign interrupted with {summary['runs']} of {args.samples} runs done; "
+              "the same command resumes it", file=sys.stderr)
+        return EXIT_ENDED_EARLY
+    return EXIT_OK
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -267,8 +324,8 @@ def _add_build_dir(p: argparse.ArgumentParser) -> None:
 
 
 def make_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hfv-cosim", description=__doc__)
-    sub = parser.add_subparsers(dest="command")
+    parser = _Parser(prog="hfv-cosim", description=__doc__)
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
     from .catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER
     from .scenario import PROJECT_SCENARIOS
@@ -278,10 +335,10 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", help="controller name (" + ", ".join(
         f"{k}{' (default)' if k == DEFAULT_CONTROLLER else ''}" for k in CONTROLLERS)
         + ") or a controller FMU; default: the scenario's")
-    p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
+    p.add_argument("--step", type=POSITIVE, help="communication step in s (default: the scenario's)")
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
-    p.add_argument("--stop-time", type=float, help="end time in s (default: the scenario's)")
-    p.add_argument("--record-every", type=int, help="record every n-th communication point (default: the scenario's)")
+    p.add_argument("--stop-time", type=POSITIVE, help="end time in s (default: the scenario's)")
+    p.add_argument("--record-every", type=POSITIVE_INT, help="record every n-th communication point (default: the scenario's)")
     p.add_argument("--set", action="append", metavar="FMU.VAR=VALUE",
                    help="override a parameter of one FMU (repeatable), e.g. controller.kh1=35")
     p.add_argument("--out", help="output directory (default results/SCENARIO)")
@@ -292,7 +349,7 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export-ssp", help="write a scenario's system as an SSP 1.0 package")
     p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
     p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
-    p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
+    p.add_argument("--step", type=POSITIVE, help="communication step in s (default: the scenario's)")
     p.add_argument("--out", required=True, help="the .ssp file to write")
     _add_build_dir(p)
     p.set_defaults(func=cmd_export_ssp)
@@ -301,11 +358,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
     p.add_argument("--controllers", default="sacd,nbc,lqr", help="comma-separated names or FMU paths "
                    "(default sacd,nbc,lqr)")
-    p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
+    p.add_argument("--step", type=POSITIVE, help="communication step in s (default: the scenario's)")
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
-    p.add_argument("--stop-time", type=float, help="end time in s (default: the scenario's)")
-    p.add_argument("--jobs", type=int, default=1, help="runs at the same time (default 1)")
-    p.add_argument("--timeout", type=float, help="seconds after which a run counts as hung")
+    p.add_argument("--stop-time", type=POSITIVE, help="end time in s (default: the scenario's)")
+    p.add_argument("--jobs", type=POSITIVE_INT, default=1, help="runs at the same time (default 1)")
+    p.add_argument("--timeout", type=POSITIVE, help="seconds after which a run counts as hung")
     p.add_argument("--out", help="output directory (default results/compare-SCENARIO)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_compare)
@@ -320,12 +377,12 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("gate", help="run a scenario; exit 0 only if the error bounds hold (JUnit XML for CI)")
     p.add_argument("--controller", required=True, help="controller name or FMU")
     p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
-    p.add_argument("--max-V-err", dest="max_V_err", type=float, help="bound on max |V - V_ref|")
-    p.add_argument("--max-h-err", dest="max_h_err", type=float, help="bound on max |h - h_ref|")
+    p.add_argument("--max-V-err", dest="max_V_err", type=NON_NEGATIVE, help="bound on max |V - V_ref|")
+    p.add_argument("--max-h-err", dest="max_h_err", type=NON_NEGATIVE, help="bound on max |h - h_ref|")
     p.add_argument("--max-err", action="append", metavar="NAME=X", help="bound on any tracked signal")
-    p.add_argument("--step", type=float, help="communication step in s (default: the scenario's)")
+    p.add_argument("--step", type=POSITIVE, help="communication step in s (default: the scenario's)")
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
-    p.add_argument("--stop-time", type=float, help="end time in s (default: the scenario's)")
+    p.add_argument("--stop-time", type=POSITIVE, help="end time in s (default: the scenario's)")
     p.add_argument("--junit", help="write a JUnit XML report here")
     p.add_argument("--out", help="where the run's files go (default results/gate-CONTROLLER-SCENARIO)")
     _add_build_dir(p)
@@ -334,15 +391,15 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("campaign", help="Monte Carlo robustness campaign on Dask (resumable)")
     p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
     p.add_argument("--controller", default="sacd", help="controller name or FMU (default sacd)")
-    p.add_argument("--samples", type=int, required=True, help="number of runs")
-    p.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    p.add_argument("--samples", type=POSITIVE_INT, required=True, help="number of runs")
+    p.add_argument("--seed", type=NON_NEGATIVE_INT, default=0, help="seed of the draws (default 0)")
     p.add_argument("--uncertainty", default=str(PROJECT_SCENARIOS / "uncertainty-default.toml"),
                    help="uncertainty file (default scenarios/uncertainty-default.toml)")
     group = p.add_mutually_exclusive_group()
-    group.add_argument("--workers", type=int, default=2, help="local Dask worker processes (default 2)")
+    group.add_argument("--workers", type=POSITIVE_INT, default=2, help="local Dask worker processes (default 2)")
     group.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--timeout", type=float, default=600.0, help="seconds after which a run counts as hung")
-    p.add_argument("--stop-time", type=float, help="end time of every run (default: the scenario's)")
+    p.add_argument("--timeout", type=POSITIVE, default=600.0, help="seconds after which a run counts as hung")
+    p.add_argument("--stop-time", type=POSITIVE, help="end time of every run (default: the scenario's)")
     p.add_argument("--out", help="output directory (default results/campaign-SCENARIO-CONTROLLER)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_campaign)
@@ -350,8 +407,8 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="us per macro step: bare FMI calls, this master, FMPy's simulate_ssp, libcosim")
     p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
     p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
-    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement (default 10)")
-    p.add_argument("--repeat", type=int, default=3, help="repetitions, the best is reported (default 3)")
+    p.add_argument("--seconds", type=POSITIVE, default=10.0, help="simulated seconds per measurement (default 10)")
+    p.add_argument("--repeat", type=POSITIVE_INT, default=3, help="repetitions, the best is reported (default 3)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_bench)
 
@@ -360,8 +417,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_build)
 
     p = sub.add_parser("trim", help="level-flight trim from the plant FMU's own derivatives")
-    p.add_argument("--V", type=float, default=7700.0, help="velocity, ft/s (default 7700)")
-    p.add_argument("--h", type=float, default=85000.0, help="altitude, ft (default 85000)")
+    p.add_argument("--V", type=POSITIVE, default=7700.0, help="velocity, ft/s (default 7700)")
+    p.add_argument("--h", type=NON_NEGATIVE, default=85000.0, help="altitude, ft (default 85000)")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="override a plant parameter")
     p.add_argument("--fmu", help="plant FMU to trim (default: the built one)")
     _add_build_dir(p)
@@ -370,34 +427,58 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _save_traceback() -> Path:
+    import tempfile
+    import time
+    import traceback
+
+    path = Path(tempfile.gettempdir()) / f"hfv-cosim-traceback-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.txt"
+    path.write_text(traceback.format_exc())
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script: one line and a non-zero exit on any error."""
+    """Entry point of the console script. Exit codes: 0 done, 1 ended early or a gate failed, 2 bad input
+    (one line), 3 a bug (one line and where the traceback was saved)."""
     from plant_fmu.build import BuildError
     from plant_fmu.trim import PlantError, TrimError
 
     from controller.build import ControllerBuildError
 
+    from .interrupt import INTERRUPT, Interrupted
     from .master import ConfigError
 
-    args = make_parser().parse_args(argv)
-    if not getattr(args, "func", None):  # no command: the main job
-        args = make_parser().parse_args(["run", *(argv or [])])
+    try:
+        args = make_parser().parse_args(argv)
+        if not getattr(args, "func", None):  # no command: the main job
+            args = make_parser().parse_args(["run", *(argv or [])])
+    except SystemExit as exc:  # --help (0) or a bad option (2, one line already printed)
+        return int(exc.code or 0)
+    INTERRUPT.install()
     try:
         return args.func(args)
-    except KeyboardInterrupt:
-        print("hfv-cosim: interrupted", file=sys.stderr)
-        return 130
-    except (CliError, ConfigError, ControllerBuildError, BuildError, TrimError, PlantError, KeyError, ValueError, OSError) as exc:
+    except (Interrupted, KeyboardInterrupt) as exc:
+        print(f"hfv-cosim: {exc or 'interrupted'}", file=sys.stderr)
+        return EXIT_ENDED_EARLY
+    except (CliError, ConfigError, ControllerBuildError, BuildError, TrimError, PlantError, KeyError, ValueError,
+            OSError) as exc:
+        if INTERRUPT.requested and not isinstance(exc, (CliError, ConfigError)):
+            print("hfv-cosim: interrupted", file=sys.stderr)  # a child stopped by the same Ctrl-C
+            return EXIT_ENDED_EARLY
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         if isinstance(exc, KeyError):
             message = str(exc.args[0]) if exc.args else "unknown key"
         print(f"hfv-cosim: error: {message}", file=sys.stderr)
         return EXIT_USAGE
-    except Exception as exc:  # the last line of defence: still one line, no traceback
+    except Exception as exc:  # the last line of defence: still one line, the traceback in a file
         if os.environ.get("HFV_COSIM_DEBUG"):
             raise
-        print(f"hfv-cosim: internal error: {type(exc).__name__}: {exc}".splitlines()[0], file=sys.stderr)
-        return 1
+        saved = _save_traceback()
+        print(f"hfv-cosim: internal error (a bug, please report it): {type(exc).__name__}: {exc}".splitlines()[0]
+              + f"; traceback saved in {saved}", file=sys.stderr)
+        return EXIT_BUG
+    finally:
+        INTERRUPT.uninstall()
 
 
 if __name__ == "__main__":

@@ -22,9 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from . import catalog
+from .interrupt import INTERRUPT, Interrupt
 from .isolation import run_child
 from .master import ConfigError
-from .results import atomic_file
+from .results import atomic_file, probe_outputs
 from .scenario import load_scenario
 
 COLUMNS = ("controller", "status", "reason", "{t}_err_min", "{t}_err_max", "iae_{t}", "rms_{t}",
@@ -56,10 +57,13 @@ def _label(controller: str, taken: set[str]) -> str:
 
 
 def _run_one(label: str, controller: str, scenario: str, out_dir: Path, extra: list[str], timeout: float | None,
-             build_dir: str) -> Entry:
+             build_dir: str, interrupt: Interrupt) -> Entry:
+    if interrupt.requested:
+        return Entry(label, controller, out_dir, {"status": "interrupted", "reason": "not started (Ctrl-C)"}, 1)
     cmd = [sys.executable, "-m", "cosim.cli", "run", "--scenario", scenario, "--controller", controller,
            "--out", str(out_dir), "--build-dir", build_dir, *extra]
-    child = run_child(cmd, timeout=timeout, env=dict(os.environ, HFV_COSIM_BUILD_DIR=build_dir))
+    child = run_child(cmd, timeout=timeout, env=dict(os.environ, HFV_COSIM_BUILD_DIR=build_dir),
+                      interrupt=interrupt)
     metrics_file = out_dir / "metrics.json"
     if child.returncode in (0, 1) and metrics_file.exists():  # 1: the run ended early, with its results
         return Entry(label, controller, out_dir, json.loads(metrics_file.read_text()), child.returncode)
@@ -71,12 +75,21 @@ def _run_one(label: str, controller: str, scenario: str, out_dir: Path, extra: l
 def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: float | None = None,
             scheme: str | None = None, stop_time: float | None = None, jobs: int = 1,
             timeout: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
-            progress=None) -> list[Entry]:
-    """Run every controller on the scenario in its own process and write the comparison into out_dir."""
+            progress=None, interrupt: Interrupt = INTERRUPT) -> list[Entry]:
+    """Run every controller on the scenario in its own process and write the comparison into out_dir.
+
+    Ctrl-C stops the running children at their next communication point, starts no more,
+    and tables what there is (the unfinished rows as interrupted).
+    """
     sc = load_scenario(scenario)  # fail early, in this process, on a bad scenario
     if not controllers:
         raise ConfigError("compare needs at least one controller")
+    for c in controllers:
+        if not (c in catalog.CONTROLLERS or (c.endswith(".fmu") and Path(c).is_file())):
+            raise ConfigError(f"no controller '{c}' (known: {', '.join(catalog.CONTROLLERS)}, "
+                              "or the path of an existing .fmu)")
     out_dir = Path(out_dir)
+    probe_outputs([out_dir / "comparison.csv", out_dir / "comparison.md"])
     extra = []
     for flag, value in (("--step", step), ("--scheme", scheme), ("--stop-time", stop_time)):
         if value is not None:
@@ -87,13 +100,15 @@ def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: fl
     # Build the shared FMUs once, here, rather than racing in every run.
     for _, c in plan:
         if not c.endswith(".fmu") and c in catalog.CONTROLLERS:
+            interrupt.check("while building the FMUs")
             catalog.controller(c, build_dir)
+    interrupt.check("while building the FMUs")
     catalog.reference(build_dir)
 
     entries: list[Entry] = []
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        futures = [pool.submit(_run_one, label, c, str(sc.path), out_dir / "runs" / label, extra, timeout, build_dir)
-                   for label, c in plan]
+        futures = [pool.submit(_run_one, label, c, str(sc.path), out_dir / "runs" / label, extra, timeout, build_dir,
+                               interrupt) for label, c in plan]
         for i, fut in enumerate(futures):
             entries.append(fut.result())
             if progress:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
+from .fmi2_ctypes import archive_problem
 from .master import Contract
 
 
@@ -18,13 +19,9 @@ def violations(fmu: Path | str, contract: Contract) -> list[str]:
     from fmpy import read_model_description
 
     fmu = Path(fmu)
-    if not fmu.is_file():
-        return [f"{fmu}: no such file"]
-    if not zipfile.is_zipfile(fmu):
-        return [f"{fmu.name}: not an FMU (not a zip archive)"]
-    with zipfile.ZipFile(fmu) as z:
-        if "modelDescription.xml" not in z.namelist():
-            return [f"{fmu.name}: not an FMU (no modelDescription.xml in the archive)"]
+    problem = archive_problem(fmu)
+    if problem:
+        return [f"{fmu.name}: {problem}"]
     try:
         md = read_model_description(str(fmu), validate=False)
     except Exception as exc:

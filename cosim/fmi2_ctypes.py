@@ -107,6 +107,31 @@ _SIGNATURES = {
 }
 
 
+def archive_problem(fmu: Path | str) -> str | None:
+    """What keeps a file from being unpacked as an FMU (not a zip, no modelDescription.xml, a member that
+    would land outside the folder), or None."""
+    import zipfile
+    from pathlib import PurePosixPath
+
+    fmu = Path(fmu)
+    if not fmu.is_file():
+        return "no such file"
+    if not zipfile.is_zipfile(fmu):
+        return "not an FMU (not a zip archive)"
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            names = z.namelist()
+    except (zipfile.BadZipFile, OSError) as exc:
+        return f"not an FMU (a broken zip archive: {exc})"
+    if "modelDescription.xml" not in names:
+        return "not an FMU (no modelDescription.xml in the archive)"
+    for name in names:
+        parts = PurePosixPath(name.replace("\\", "/")).parts
+        if name.startswith(("/", "\\")) or ".." in parts or (parts and ":" in parts[0]):
+            return f"the archive member '{name}' would be unpacked outside the FMU's folder"
+    return None
+
+
 def binary_path(unzip_dir: Path | str, model_identifier: str) -> Path:
     """The linux64 shared library of an extracted FMI 2.0 FMU."""
     return Path(unzip_dir) / "binaries" / "linux64" / f"{model_identifier}.so"

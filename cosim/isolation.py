@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 from dataclasses import dataclass
+
+from .interrupt import Interrupt
 
 
 @dataclass
@@ -26,10 +29,33 @@ class Child:
 
 
 def run_child(cmd: list[str], input: str | None = None, timeout: float | None = None,
-              env: dict[str, str] | None = None) -> Child:
-    """Run cmd to its end or to the time limit, capturing its output."""
+              env: dict[str, str] | None = None, interrupt: Interrupt | None = None) -> Child:
+    """Run cmd to its end or to the time limit, capturing its output.
+
+    The child has a session of its own, so a terminal's Ctrl-C reaches only this process;
+    with `interrupt`, a Ctrl-C here is passed on to the child (a `hfv-cosim run` then stops
+    at its next communication point and writes its files), and a second one too.
+    """
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE if input is not None else subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)
+
+    def forward() -> None:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+
+    if interrupt is not None:
+        interrupt.on_request(forward)
+        interrupt.on_abort(forward)
+        if interrupt.requested:
+            forward()
     try:
-        proc = subprocess.run(cmd, input=input, capture_output=True, text=True, timeout=timeout, env=env)
+        out, err = proc.communicate(input, timeout=timeout)
     except subprocess.TimeoutExpired:
-        return Child(None, "", "", timeout)
-    return Child(proc.returncode, proc.stdout, proc.stderr, timeout)
+        proc.kill()
+        out, err = proc.communicate()
+        return Child(None, out, err, timeout)
+    finally:
+        if interrupt is not None:
+            interrupt.forget(forward)
+    return Child(proc.returncode, out, err, timeout)

@@ -19,12 +19,14 @@ import time
 from ctypes import c_double, c_int, c_size_t, c_void_p
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
-from .fmi2_ctypes import STATUS, LastSuccessfulTime, LogCapture, Terminated, binary_path
+from .fmi2_ctypes import STATUS, LastSuccessfulTime, LogCapture, Terminated, archive_problem, binary_path
 from .fmu_library import release_python_state, remove_unpacked, unload
+from .interrupt import Interrupt
+from .recording import BLOCK_ROWS, FLUSH_SECONDS, SeriesKeeper, Sink
 
 SCHEMES = ("gauss-seidel", "jacobi")
 
@@ -40,6 +42,7 @@ class Component:
     name: str
     fmu: Path
     parameters: dict[str, float | int | bool] = field(default_factory=dict)
+    sources: dict[str, str] = field(default_factory=dict)  # where each parameter value came from (errors)
 
 
 @dataclass
@@ -81,6 +84,8 @@ class RunResult:
     wall_time: float  # the whole run: extraction, instantiation, initialization, stepping
     loop_time: float = 0.0  # the macro-step loop alone
     log: list[str] = field(default_factory=list)
+    recorded: int = 0  # rows recorded (and handed to the sinks); `time` keeps every `kept_every`-th
+    kept_every: int = 1
 
     def series(self, name: str) -> np.ndarray:
         """One recorded variable ('fmu.var') as an array over `time`."""
@@ -106,9 +111,13 @@ class _Loaded:
         self.name = comp.name
         self.path = Path(comp.fmu)
         self.parameters = comp.parameters
+        self.sources = comp.sources
         where = f"{source}: FMU '{comp.name}'"
         if not self.path.is_file():
             raise ConfigError(f"{where}: file not found: {self.path}")
+        problem = archive_problem(self.path)
+        if problem:
+            raise ConfigError(f"{where}: {self.path}: {problem}")
         try:
             self.md = read_model_description(str(self.path), validate=False)
         except Exception as exc:  # FMPy raises many kinds for a broken archive
@@ -229,8 +238,8 @@ class Master:
 
     def _check_parameters(self) -> None:
         for f in self.fmus.values():
-            where = f"{self.system.source}: parameters of '{f.name}'"
             for name, value in f.parameters.items():
+                where = f"{f.sources.get(name, self.system.source)}: parameters of '{f.name}'"
                 v = f.var(name, where, ("parameter", "input"), "a parameter or input")
                 if v.variability == "constant":
                     raise ConfigError(f"{where}: '{f.name}.{name}' is a constant and cannot be set")
@@ -301,11 +310,16 @@ class Master:
         return record
 
     def run(self, stop_time: float, step: float, scheme: str = "gauss-seidel", start_time: float = 0.0,
-            record_every: int = 1, progress: Callable[[float, float], None] | None = None) -> RunResult:
+            record_every: int = 1, progress: Callable[[float, float], None] | None = None,
+            sinks: Sequence[Sink] = (), keep_rows: int | None = None,
+            interrupt: Interrupt | None = None) -> RunResult:
         """Initialize every FMU, step the system from start_time to stop_time and return what was recorded.
 
-        A Discard, an Error or Ctrl-C ends the run early; the result then holds
-        everything up to the last complete communication point, and why it ended.
+        Every recorded row goes to the sinks as the run goes (in blocks, at least once a
+        second) and to the returned series, which keeps at most `keep_rows` rows (thinned
+        evenly beyond that; None: all). A Discard, an Error, Ctrl-C or `interrupt` ends the
+        run early; the result then holds everything up to the last complete communication
+        point, and why it ended.
         """
         if scheme not in SCHEMES:
             raise ConfigError(f"scheme '{scheme}' is not one of {', '.join(SCHEMES)}")
@@ -325,15 +339,19 @@ class Master:
             n_steps += 1  # a shorter last step lands exactly on stop_time
         else:
             last_step = step
+        intr = interrupt or Interrupt()
         wall0 = time.perf_counter()
         fmus = [self.fmus[n] for n in self.order]
+        keeper = SeriesKeeper(keep_rows)
+        sinks = [keeper, *sinks]
         try:
-            self._initialize(fmus, start_time, stop_time)
+            self._initialize(fmus, start_time, stop_time, intr)
             plan, rec_plan, n_cols = self._plan(fmus)
-            n_rows = n_steps // record_every + 2
-            values = np.zeros((n_rows, n_cols))
-            times = np.zeros(n_rows)
-            row = self._record(rec_plan, values, times, 0, start_time)
+            names = [f"{c}.{v}" for c, v in self.record]
+            for sink in sinks:
+                sink.begin(names)
+            block = _Block(BLOCK_ROWS, n_cols, sinks)
+            self._record(rec_plan, block, start_time)
             status, reason, done = "ok", "", 0
             chunk = max(1, min(n_steps // 100, 5000))
             loop0 = time.perf_counter()
@@ -341,33 +359,33 @@ class Master:
                 k = 0
                 while k < n_steps:
                     k_end = min(n_steps, k + chunk)
-                    failure, k_failed = self._steps(plan, scheme, k, k_end, start_time, step, n_steps, last_step,
-                                                    rec_plan, record_every, values, times, row)
-                    done = k_failed if failure else k_end
-                    row = 1 + done // record_every
+                    failure, done = self._steps(plan, scheme, k, k_end, start_time, step, n_steps, last_step,
+                                                rec_plan, record_every, block, intr)
                     if failure:
                         status, reason = failure
                         break
                     if done == n_steps and done % record_every:
-                        row = self._record(rec_plan, values, times, row, stop_time)
+                        self._record(rec_plan, block, stop_time)
+                    block.flush_if_due()
                     k = k_end
                     if progress:
                         progress(start_time + done * step, stop_time)
             except KeyboardInterrupt:
                 status, reason = "interrupted", "interrupted by the user"
-                row = min(row, 1 + done // record_every)
             loop_time = time.perf_counter() - loop0
+            block.flush()
             end_time = stop_time if done == n_steps and status == "ok" else start_time + done * step
         finally:
             log = [f"{f.name}: {r}" for f in fmus for r in f.log.records if r.status >= 1]
             for f in fmus:
                 f.close()
-        return RunResult(names=[f"{c}.{v}" for c, v in self.record], time=times[:row].copy(),
-                         values=values[:row].copy(), status=status, reason=reason, steps=done,
+        times, values = keeper.series()
+        return RunResult(names=names, time=times, values=values, status=status, reason=reason, steps=done,
                          start_time=start_time, end_time=end_time, stop_time=stop_time, step=step,
-                         scheme=scheme, wall_time=time.perf_counter() - wall0, loop_time=loop_time, log=log)
+                         scheme=scheme, wall_time=time.perf_counter() - wall0, loop_time=loop_time, log=log,
+                         recorded=keeper.seen, kept_every=keeper.stride)
 
-    def _initialize(self, fmus: list[_Loaded], start: float, stop: float) -> None:
+    def _initialize(self, fmus: list[_Loaded], start: float, stop: float, intr: Interrupt | None = None) -> None:
         from fmpy.fmi1 import FMICallException
 
         def call(f: _Loaded, what: str, fn, *args):
@@ -377,6 +395,8 @@ class Master:
                 raise ConfigError(f"FMU '{f.name}' ({f.path.name}) refused {what}: {f.message() or exc}") from None
 
         for f in fmus:
+            if intr is not None:
+                intr.check("before instantiating every FMU")
             call(f, "instantiation", f.instantiate, start, stop)
             for name, value in f.parameters.items():
                 v = f.vars[name]
@@ -390,6 +410,8 @@ class Master:
         for f in fmus:
             call(f, "to exit initialization", f.slave.exitInitializationMode)
         self._propagate(call)
+        if intr is not None:
+            intr.check("before the first step")
 
     def _propagate(self, call) -> None:
         """Pass every connection once, in the Gauss-Seidel order of the destinations."""
@@ -439,21 +461,27 @@ class Master:
         self.record = [rv for f in fmus for rv in by_fmu[f.name]]
         return plan, rec_plan, col
 
-    def _record(self, rec_plan, values, times, row, t) -> int:
-        if row >= len(times):
-            return row
-        base = values.ctypes.data + 8 * row * values.shape[1]
+    @staticmethod
+    def _record(rec_plan, block: "_Block", t: float) -> None:
+        row = block.row
+        base = block.address + 8 * row * block.width
         for f, vr_addr, n, col in rec_plan:
             s = f.get_real(f.handle, vr_addr, n, base + 8 * col)
             if s > 1:
-                values[row, col:col + n] = math.nan
-        times[row] = t
-        return row + 1
+                block.values[row, col:col + n] = math.nan
+        block.times[row] = t
+        block.row = row + 1
+        if block.row == block.size:
+            block.flush()
 
-    def _steps(self, plan, scheme, k0, k1, t0, h, n_steps, last_step, rec_plan, every, values, times, row):
-        """Macro steps k0..k1-1; returns (None, k1) or ((status, reason), k) on the step k that failed."""
+    def _steps(self, plan, scheme, k0, k1, t0, h, n_steps, last_step, rec_plan, every, block, intr):
+        """Macro steps k0..k1-1; returns (None, k1), or ((status, reason), k) for the step k that failed or
+        at which an interrupt was requested."""
         jacobi = scheme == "jacobi"
+        record = self._record
         for k in range(k0, k1):
+            if intr.requested:
+                return ("interrupted", "interrupted by the user (Ctrl-C)"), k
             t = t0 + k * h
             dt = h if k < n_steps - 1 else last_step
             if jacobi:
@@ -476,7 +504,7 @@ class Master:
                 if s > 1:  # a Warning is in the FMU's log; the run goes on
                     return self._failure(f, s, "fmi2DoStep", t), k
             if (k + 1) % every == 0:
-                row = self._record(rec_plan, values, times, row, t + dt)
+                record(rec_plan, block, t + dt)
         return None, k1
 
     def _failure(self, f: _Loaded, status: int, call: str, t: float) -> tuple[str, str]:
@@ -493,3 +521,26 @@ class Master:
             return "discard", (f"{f.name} discarded the step from t={t:.6g}: {message}"
                                + (f" ({detail})" if detail else ""))
         return "error", f"{f.name}: {call} at t={t:.6g} returned {name}: {message}"
+
+
+class _Block:
+    """The rows recorded since the last hand-over to the sinks (a preallocated buffer)."""
+
+    def __init__(self, size: int, width: int, sinks: list[Sink]):
+        self.size, self.width, self.sinks = size, width, sinks
+        self.values = np.zeros((size, width))
+        self.times = np.zeros(size)
+        self.address = self.values.ctypes.data
+        self.row = 0
+        self.last = time.perf_counter()
+
+    def flush(self) -> None:
+        if self.row:
+            for sink in self.sinks:
+                sink.write(self.times[:self.row], self.values[:self.row])
+            self.row = 0
+        self.last = time.perf_counter()
+
+    def flush_if_due(self) -> None:
+        if time.perf_counter() - self.last >= FLUSH_SECONDS:
+            self.flush()

@@ -1,4 +1,10 @@
-"""Run metrics from the recorded series: tracking errors, command use, timing."""
+"""Run metrics from the recorded rows: tracking errors, command use, timing.
+
+`MetricsStream` is a recording sink: it takes every recorded row as the run goes
+(so the metrics cover every row even when the series kept in memory is thinned)
+and keeps only running sums. `run_metrics` gives the same numbers for a finished
+result's series.
+"""
 
 from __future__ import annotations
 
@@ -9,49 +15,119 @@ import numpy as np
 from .master import RunResult
 
 
-def _integral(y: np.ndarray, t: np.ndarray) -> float:
-    return float(np.trapezoid(y, t)) if len(t) > 1 else 0.0
+class _Trapezoid:
+    """The trapezoid integral of y(t) over rows given in blocks."""
+
+    def __init__(self) -> None:
+        self.total = 0.0
+        self._last: tuple[float, float] | None = None
+
+    def add(self, t: np.ndarray, y: np.ndarray) -> None:
+        if self._last is not None:
+            t = np.concatenate([[self._last[0]], t])
+            y = np.concatenate([[self._last[1]], y])
+        if len(t) > 1:
+            self.total += float(np.trapezoid(y, t))
+        self._last = (float(t[-1]), float(y[-1]))
 
 
-def tracking(result: RunResult, name: str, signal: str, reference: str) -> dict[str, float]:
-    """min, max, integral of |error| and RMS of error = signal - reference over the recorded run."""
-    e = result.series(signal) - result.series(reference)
-    t = result.time
-    span = t[-1] - t[0] if len(t) > 1 else 0.0
-    if len(e) == 0:
-        return {f"{name}_err_min": math.nan, f"{name}_err_max": math.nan, f"iae_{name}": math.nan,
-                f"rms_{name}": math.nan, f"{name}_err_final": math.nan}
-    return {
-        f"{name}_err_min": float(np.min(e)),
-        f"{name}_err_max": float(np.max(e)),
-        f"iae_{name}": _integral(np.abs(e), t),
-        f"rms_{name}": math.sqrt(_integral(e * e, t) / span) if span > 0 else float(abs(e[0])),
-        f"{name}_err_final": float(e[-1]),
-    }
+class _Tracking:
+    """min, max, integral of |e|, RMS and final value of e = signal - reference."""
+
+    def __init__(self, name: str, i_signal: int, i_reference: int):
+        self.name, self.i, self.j = name, i_signal, i_reference
+        self.lo, self.hi, self.final = math.inf, -math.inf, math.nan
+        self.iae, self.ise = _Trapezoid(), _Trapezoid()
+
+    def add(self, t: np.ndarray, v: np.ndarray) -> None:
+        e = v[:, self.i] - v[:, self.j]
+        self.lo, self.hi = min(self.lo, float(np.min(e))), max(self.hi, float(np.max(e)))
+        self.final = float(e[-1])
+        self.iae.add(t, np.abs(e))
+        self.ise.add(t, e * e)
+
+    def result(self, span: float, n: int) -> dict[str, float]:
+        name = self.name
+        if n == 0:
+            return {f"{name}_err_min": math.nan, f"{name}_err_max": math.nan, f"iae_{name}": math.nan,
+                    f"rms_{name}": math.nan, f"{name}_err_final": math.nan}
+        return {f"{name}_err_min": self.lo, f"{name}_err_max": self.hi, f"iae_{name}": self.iae.total,
+                f"rms_{name}": math.sqrt(self.ise.total / span) if span > 0 else abs(self.final),
+                f"{name}_err_final": self.final}
 
 
-def command_use(result: RunResult, name: str, command: str, applied: str) -> dict[str, float]:
+class _CommandUse:
     """Range of a command, its effort and the time the plant's limits cut it (applied != commanded).
 
     Effort: RMS deviation from the first command (trim) and total variation (sum of |change|
     between records, which shows chatter).
     """
-    u, ua, t = result.series(command), result.series(applied), result.time
-    if len(u) == 0:
-        return {f"{name}_{k}": math.nan for k in ("min", "max", "rms_dev", "variation", "saturated_time")}
-    cut = (np.abs(u - ua) > 1e-9 * (1.0 + np.abs(u))).astype(float)
-    span = t[-1] - t[0] if len(t) > 1 else 0.0
-    dev = u - u[0]
-    return {f"{name}_min": float(np.min(u)), f"{name}_max": float(np.max(u)),
-            f"{name}_rms_dev": math.sqrt(_integral(dev * dev, t) / span) if span > 0 else 0.0,
-            f"{name}_variation": float(np.sum(np.abs(np.diff(u)))),
-            f"{name}_saturated_time": _integral(cut, t)}
+
+    def __init__(self, name: str, i_command: int, i_applied: int):
+        self.name, self.i, self.j = name, i_command, i_applied
+        self.lo, self.hi, self.first, self.prev = math.inf, -math.inf, None, None
+        self.variation = 0.0
+        self.dev2, self.cut = _Trapezoid(), _Trapezoid()
+
+    def add(self, t: np.ndarray, v: np.ndarray) -> None:
+        u, ua = v[:, self.i], v[:, self.j]
+        if self.first is None:
+            self.first = float(u[0])
+        self.lo, self.hi = min(self.lo, float(np.min(u))), max(self.hi, float(np.max(u)))
+        seq = u if self.prev is None else np.concatenate([[self.prev], u])
+        self.variation += float(np.sum(np.abs(np.diff(seq))))
+        self.prev = float(u[-1])
+        self.dev2.add(t, (u - self.first) ** 2)
+        self.cut.add(t, (np.abs(u - ua) > 1e-9 * (1.0 + np.abs(u))).astype(float))
+
+    def result(self, span: float, n: int) -> dict[str, float]:
+        name = self.name
+        if n == 0:
+            return {f"{name}_{k}": math.nan for k in ("min", "max", "rms_dev", "variation", "saturated_time")}
+        return {f"{name}_min": self.lo, f"{name}_max": self.hi,
+                f"{name}_rms_dev": math.sqrt(self.dev2.total / span) if span > 0 else 0.0,
+                f"{name}_variation": self.variation, f"{name}_saturated_time": self.cut.total}
 
 
-def run_metrics(result: RunResult, trackings, commands) -> dict:
-    """Everything metrics.json holds about one run."""
+class MetricsStream:
+    """A recording sink that accumulates the tracking and command metrics of the system file."""
+
+    def __init__(self, trackings, commands):
+        self.trackings, self.commands = list(trackings), list(commands)
+        self._parts: list = []
+        self.n = 0
+        self.t_first = self.t_last = math.nan
+
+    def begin(self, names: list[str]) -> None:
+        col = {n: i for i, n in enumerate(names)}
+        self._parts = [_Tracking(t.name, col[t.signal], col[t.reference]) for t in self.trackings]
+        self._parts += [_CommandUse(c.name, col[c.command], col[c.applied]) for c in self.commands]
+        self.n, self.t_first, self.t_last = 0, math.nan, math.nan
+
+    def write(self, times: np.ndarray, values: np.ndarray) -> None:
+        if len(times) == 0:
+            return
+        if self.n == 0:
+            self.t_first = float(times[0])
+        self.n += len(times)
+        self.t_last = float(times[-1])
+        for part in self._parts:
+            part.add(times, values)
+
+    def metrics(self, result: RunResult) -> dict:
+        """Everything metrics.json holds about one run."""
+        span = self.t_last - self.t_first if self.n > 1 else 0.0
+        m = timing(result)
+        m["recorded_points"] = self.n
+        for part in self._parts:
+            m.update(part.result(span, self.n))
+        return m
+
+
+def timing(result: RunResult) -> dict:
+    """How the run ended and what it cost."""
     sim_time = result.end_time - result.start_time
-    m = {
+    return {
         "status": result.status,
         "reason": result.reason,
         "steps": result.steps,
@@ -64,10 +140,12 @@ def run_metrics(result: RunResult, trackings, commands) -> dict:
         "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else math.nan,
         "loop_time": result.loop_time,
         "us_per_step": 1e6 * result.loop_time / result.steps if result.steps else math.nan,
-        "recorded_points": len(result.time),
     }
-    for tr in trackings:
-        m.update(tracking(result, tr.name, tr.signal, tr.reference))
-    for c in commands:
-        m.update(command_use(result, c.name, c.command, c.applied))
-    return m
+
+
+def run_metrics(result: RunResult, trackings, commands) -> dict:
+    """The metrics of a finished result, from its series (every row, unless the series was thinned)."""
+    stream = MetricsStream(trackings, commands)
+    stream.begin(result.names)
+    stream.write(result.time, result.values)
+    return stream.metrics(result)

@@ -9,8 +9,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Iterator
 
-import numpy as np
-
 from .master import RunResult
 
 
@@ -32,13 +30,40 @@ def atomic_file(path: Path | str, mode: str = "w") -> Iterator[IO]:
 
 
 def write_csv(path: Path | str, result: RunResult) -> Path:
-    """time and the recorded variables, one row per recorded communication point (fmpy.util.read_csv reads it)."""
-    path = Path(path)
-    data = np.column_stack([result.time, result.values]) if len(result.time) else np.zeros((0, 1 + len(result.names)))
-    with atomic_file(path) as f:
-        f.write(",".join(["time", *result.names]) + "\n")
-        np.savetxt(f, data, delimiter=",", fmt="%.17g")
-    return path
+    """A finished result's series as result.csv (the format `CsvStream` writes as a run goes)."""
+    from .recording import CsvStream
+
+    csv = CsvStream(path)
+    try:
+        csv.begin(result.names)
+        csv.write(result.time, result.values)
+        return csv.finish()
+    except BaseException:
+        csv.close()
+        csv.part.unlink(missing_ok=True)  # the previous file stays whole
+        raise
+
+
+def probe_outputs(paths: list[Path]) -> None:
+    """Create the folders of every output file and check that each can be written, before anything runs."""
+    from .master import ConfigError
+
+    for path in paths:
+        path = Path(path)
+        if path.is_dir():
+            raise ConfigError(f"{path}: is a directory, cannot write the output file there")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"{path.parent}: cannot create the output directory ({exc.strerror or exc})") from None
+        probe = path.with_name(f".{path.name}.{os.getpid()}.probe")
+        try:
+            with open(probe, "w") as f:
+                f.write("probe")
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot write here ({exc.strerror or exc})") from None
+        finally:
+            probe.unlink(missing_ok=True)
 
 
 def _json_safe(value):

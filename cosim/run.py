@@ -1,4 +1,4 @@
-"""One scenario run end to end: FMUs built, system checked, run, results, metrics and figures written."""
+"""One scenario run end to end: FMUs built, system and outputs checked, run, results, metrics and figures written."""
 
 from __future__ import annotations
 
@@ -8,11 +8,15 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from . import catalog
-from .figures import write_figures
+from .figures import check_recorded, write_figures
+from .interrupt import INTERRUPT, Interrupt, Interrupted
 from .master import SCHEMES, ConfigError, Master, RunResult
-from .metrics import run_metrics
-from .results import write_csv, write_json
+from .metrics import MetricsStream
+from .recording import CsvStream
+from .results import probe_outputs, write_json
 from .scenario import Scenario, load_scenario, to_system
+
+KEEP_ROWS = 1 << 17  # rows a run keeps in memory for its figures; every row still goes to result.csv
 
 
 @dataclass
@@ -20,41 +24,46 @@ class RunOutput:
     result: RunResult
     metrics: dict
     files: list[Path]
+    interrupted: bool = False  # Ctrl-C arrived (perhaps after the stepping, while writing)
 
 
 def prepare(scenario: str | Scenario = "nominal", controller: str | None = None, step: float | None = None,
             scheme: str | None = None, stop_time: float | None = None,
             build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
-            record_every: int | None = None, overrides: dict[str, dict] | None = None) -> tuple[Scenario, Master]:
-    """The scenario with the overrides applied, and a Master checked against its FMUs."""
+            record_every: int | None = None, overrides: dict[str, dict] | None = None,
+            overrides_source: str = "--set", interrupt: Interrupt = INTERRUPT) -> tuple[Scenario, Master]:
+    """The scenario with the overrides applied, and a Master checked against its FMUs (built on first use)."""
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     changes = {}
     if controller is not None:
         changes["controller"] = controller
     if step is not None:
         if not step > 0:
-            raise ConfigError(f"--step must be positive, got {step}")
+            raise ConfigError(f"the communication step must be positive, got {step}")
         changes["step"] = step
     if scheme is not None:
         if scheme not in SCHEMES:
-            raise ConfigError(f"--scheme must be one of {', '.join(SCHEMES)}, got {scheme}")
+            raise ConfigError(f"the scheme must be one of {', '.join(SCHEMES)}, got {scheme}")
         changes["scheme"] = scheme
     if stop_time is not None:
         changes["stop_time"] = stop_time
     if record_every is not None:
         if not (isinstance(record_every, int) and record_every >= 1):
-            raise ConfigError(f"--record-every must be a positive integer, got {record_every}")
+            raise ConfigError(f"record_every must be a positive integer, got {record_every}")
         changes["record_every"] = record_every
-    if overrides:
-        merged = {fmu: dict(values) for fmu, values in sc.parameters.items()}
-        for fmu, values in overrides.items():
-            if fmu not in sc.system.fmus:
-                raise ConfigError(f"--set {fmu}.*: the system has no FMU '{fmu}' ({', '.join(sc.system.fmus)})")
-            merged.setdefault(fmu, {}).update(values)
-        changes["parameters"] = merged
     sc = replace(sc, **changes)
-    system = to_system(sc, catalog.resolver(sc.controller, build_dir), catalog.implied_parameters(sc.controller))
-    return sc, Master(system)
+    resolve = catalog.resolver(sc.controller, build_dir)
+
+    def resolve_between_builds(fmu_name: str, builtin: str) -> Path:
+        interrupt.check("while building the FMUs")
+        return resolve(fmu_name, builtin)
+
+    system = to_system(sc, resolve_between_builds, catalog.implied_parameters(sc.controller), overrides,
+                       overrides_source)
+    interrupt.check("while building the FMUs")
+    master = Master(system)
+    check_recorded(sc.system.figures, [f"{c}.{v}" for c, v in master.record], sc.system.path)
+    return sc, master
 
 
 def _sha256(path: Path) -> str:
@@ -65,19 +74,55 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                  controller: str | None = None, step: float | None = None, scheme: str | None = None,
                  stop_time: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
                  figures: bool = True, progress=None, record_every: int | None = None,
-                 overrides: dict[str, dict] | None = None) -> RunOutput:
-    """Run a scenario and write result.csv, metrics.json and the figures into out_dir."""
-    sc, master = prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every, overrides)
-    result = master.run(sc.stop_time, sc.step, sc.scheme, sc.start_time, sc.record_every, progress)
+                 overrides: dict[str, dict] | None = None, also_writes: list[Path] = (),
+                 interrupt: Interrupt = INTERRUPT) -> RunOutput:
+    """Run a scenario and write result.csv (as the run goes), metrics.json and the figures into out_dir.
+
+    Every output path, and `also_writes` (files the caller writes afterwards), is probed
+    before the first step, so a bad one fails in a second rather than after the run.
+    """
+    sc, master = prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every, overrides,
+                         interrupt=interrupt)
     out_dir = Path(out_dir)
-    metrics = run_metrics(result, sc.system.tracking, sc.system.commands)
-    metrics.update(scenario=sc.name, scenario_file=str(sc.path), controller=sc.controller,
-                   parameters={c.name: c.parameters for c in master.system.components},
-                   record_every=sc.record_every,
-                   fmus={c.name: {"file": str(c.fmu), "sha256": _sha256(c.fmu)} for c in master.system.components},
-                   host=platform.node(), python=platform.python_version(), log=result.log[-50:])
-    files = [write_csv(out_dir / "result.csv", result), write_json(out_dir / "metrics.json", metrics)]
-    if figures:
-        files += write_figures(result, sc.system.figures, out_dir,
-                               title=f"{sc.name}, {sc.controller}, {sc.scheme}, step {sc.step:g} s")
-    return RunOutput(result, metrics, files)
+    fig_defs = sc.system.figures if figures else []
+    csv_path, metrics_path = out_dir / "result.csv", out_dir / "metrics.json"
+    probe_outputs([csv_path, metrics_path, *(out_dir / f["file"] for f in fig_defs), *map(Path, also_writes)])
+    about = dict(scenario=sc.name, scenario_file=str(sc.path), controller=sc.controller,
+                 parameters={c.name: c.parameters for c in master.system.components},
+                 record_every=sc.record_every,
+                 fmus={c.name: {"file": str(c.fmu), "sha256": _sha256(c.fmu)} for c in master.system.components},
+                 host=platform.node(), python=platform.python_version())
+    # Until the run ends, metrics.json says it has not: a killed process leaves this behind.
+    write_json(metrics_path, {"status": "running", "reason": f"the run had not ended; rows so far are in "
+                                                             f"{csv_path.name}.part", **about})
+    csv = CsvStream(csv_path)
+    stream = MetricsStream(sc.system.tracking, sc.system.commands)
+
+    def abort() -> None:  # a second Ctrl-C: what was flushed becomes result.csv
+        csv.close()
+        if csv.part.exists():
+            csv.part.replace(csv_path)
+        write_json(metrics_path, {"status": "interrupted", "reason": "aborted by a second Ctrl-C; result.csv "
+                                                                     "holds the rows written until then", **about})
+
+    interrupt.on_abort(abort)
+    try:
+        result = master.run(sc.stop_time, sc.step, sc.scheme, sc.start_time, sc.record_every, progress,
+                            sinks=[csv, stream], keep_rows=KEEP_ROWS, interrupt=interrupt)
+        files = [csv.finish()]
+    except BaseException as exc:  # nothing was simulated (a refused FMU, Ctrl-C before the first step)
+        status = "interrupted" if isinstance(exc, (Interrupted, KeyboardInterrupt)) else "error"
+        write_json(metrics_path, {"status": status, "reason": str(exc).strip().split("\n")[0], **about})
+        raise
+    finally:
+        interrupt.forget(abort)
+        csv.close()
+    metrics = stream.metrics(result)
+    metrics.update(about, log=result.log[-50:])
+    files.append(write_json(metrics_path, metrics))
+    # The figures of an interrupted run are drawn too; a Ctrl-C while they are drawn skips the rest.
+    pressed = interrupt.presses
+    files += write_figures(result, fig_defs, out_dir, title=f"{sc.name}, {sc.controller}, {sc.scheme}, "
+                                                            f"step {sc.step:g} s",
+                           stop=lambda: interrupt.presses > pressed)
+    return RunOutput(result, metrics, files, interrupted=interrupt.requested)

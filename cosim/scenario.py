@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from .figures import check_figures
 from .master import SCHEMES, Component, ConfigError, Contract, System
 
 BUILTIN = "builtin:"
@@ -174,9 +175,7 @@ def load_system(path: Path | str) -> SystemFile:
                                 c.get("display_scale", float, 1.0), c.get("display_unit", str, "")))
         c.finish()
     cmt.finish()
-    figures = r.get("figures", list, [], expect="an array of tables")
-    if not all(isinstance(f, dict) for f in figures):
-        raise ConfigError(f"{path}: 'figures' must be an array of tables ([[figures]])")
+    figures = check_figures(r.get("figures", list, [], expect="an array of tables ([[figures]])"), path)
     r.finish()
     return SystemFile(path, description, fmus, order, connections, contracts, tracking, commands,
                       record, optional_record, figures)
@@ -259,23 +258,36 @@ def load_scenario(name_or_file: str) -> Scenario:
 
 
 def to_system(scenario: Scenario, resolve: Callable[[str, str], Path],
-              implied: Callable[[str, str], dict] | None = None) -> System:
+              implied: Callable[[str, str], dict] | None = None, overrides: dict[str, dict] | None = None,
+              overrides_source: str = "overrides") -> System:
     """The master's System for a scenario.
 
     resolve(fmu_name, builtin_name) gives the FMU file of a 'builtin:NAME'; implied(fmu_name,
-    builtin_name) the parameter values that builtin comes with (the scenario's own win).
+    builtin_name) the parameter values that builtin comes with. The scenario's [parameters.X]
+    win over those, and `overrides` ({fmu: {var: value}}, from `overrides_source`) over both;
+    each value remembers where it came from, for error messages.
     """
     sysf = scenario.system
+    for fmu in overrides or {}:
+        if fmu not in sysf.fmus:
+            raise ConfigError(f"{overrides_source} {fmu}.*: the system has no FMU '{fmu}' ({', '.join(sysf.fmus)})")
     components = []
     for name, ref in sysf.fmus.items():
-        params = {}
+        params: dict[str, Any] = {}
+        sources: dict[str, str] = {}
+
+        def take(values: dict, source: str) -> None:
+            params.update(values)
+            sources.update(dict.fromkeys(values, source))
+
         if ref.startswith(BUILTIN):
             fmu = resolve(name, ref[len(BUILTIN):])
-            params.update(implied(name, ref[len(BUILTIN):]) if implied else {})
+            take(implied(name, ref[len(BUILTIN):]) if implied else {}, f"the controller name '{scenario.controller}'")
         else:
             fmu = Path(ref) if Path(ref).is_absolute() else sysf.path.parent / ref
-        params.update(scenario.parameters.get(name, {}))
-        components.append(Component(name, Path(fmu), params))
+        take(scenario.parameters.get(name, {}), f"{scenario.path} [parameters.{name}]")
+        take((overrides or {}).get(name, {}), overrides_source)
+        components.append(Component(name, Path(fmu), params, sources))
     record = list(sysf.record)
     for t in sysf.tracking:
         record += [t.signal, t.reference]

@@ -52,22 +52,38 @@ class Uncertainty:
     scheme: Distribution | None
     per_run_seed: str | None
 
-    def expand(self, starts: dict[str, dict[str, float]]) -> dict[str, tuple[Distribution, float | None]]:
-        """Every concrete 'fmu.var' the patterns match, with its nominal (start) value."""
+    def expand(self, variables: dict[str, dict]) -> dict[str, tuple[Distribution, float | None]]:
+        """Every concrete 'fmu.var' the patterns match, with its nominal (start) value.
+
+        variables: {fmu: {name: FMPy ScalarVariable}} of the settable parameters. Every value a
+        distribution can give must fit the variable's type, and per_run_seed must name an
+        Integer parameter.
+        """
         out: dict[str, tuple[Distribution, float | None]] = {}
         for pattern, dist in self.parameters.items():
             fmu, _, var_pattern = pattern.partition(".")
-            if fmu not in starts:
-                raise ConfigError(f"{self.path}: parameter.\"{pattern}\": the system has no FMU '{fmu}' "
-                                  f"({', '.join(starts)})")
-            names = sorted(n for n in starts[fmu] if fnmatch.fnmatchcase(n, var_pattern))
+            where = f"{self.path}: parameter.\"{pattern}\""
+            if fmu not in variables:
+                raise ConfigError(f"{where}: the system has no FMU '{fmu}' ({', '.join(variables)})")
+            names = sorted(n for n in variables[fmu] if fnmatch.fnmatchcase(n, var_pattern))
             if not names:
-                raise ConfigError(f"{self.path}: parameter.\"{pattern}\" matches no parameter of '{fmu}'")
+                raise ConfigError(f"{where} matches no parameter of '{fmu}'")
             for n in names:
-                nominal = starts[fmu][n]
+                v = variables[fmu][n]
+                _check_type(dist, v.type, f"{where}: '{fmu}.{n}'")
+                nominal = float(v.start) if v.type == "Real" and v.start is not None else None
                 if dist.kind == "relative" and nominal is None:
-                    raise ConfigError(f"{self.path}: '{fmu}.{n}' has no start value to vary relative to")
+                    raise ConfigError(f"{where}: '{fmu}.{n}' has no start value to vary relative to")
                 out[f"{fmu}.{n}"] = (dist, nominal)
+        if self.per_run_seed:
+            fmu, _, name = self.per_run_seed.partition(".")
+            v = variables.get(fmu, {}).get(name)
+            if v is None:
+                raise ConfigError(f"{self.path}: per_run_seed = '{self.per_run_seed}' names no parameter of the "
+                                  f"system (FMUs: {', '.join(variables)})")
+            if v.type != "Integer":
+                raise ConfigError(f"{self.path}: per_run_seed = '{self.per_run_seed}' is a {v.type} parameter; "
+                                  "a seed must be an Integer")
         return out
 
     def draw(self, seed: int, index: int, expanded) -> tuple[dict[str, dict], str | None]:
@@ -79,9 +95,25 @@ class Uncertainty:
             overrides.setdefault(fmu, {})[var] = dist.draw(rng, nominal)
         if self.per_run_seed:
             fmu, _, var = self.per_run_seed.partition(".")
-            overrides.setdefault(fmu, {})[var] = float(np.random.default_rng([seed, index, 1]).integers(0, 2**31))
+            overrides.setdefault(fmu, {})[var] = int(np.random.default_rng([seed, index, 1]).integers(0, 2**31))
         scheme = self.scheme.draw(rng, None) if self.scheme else None
         return overrides, scheme
+
+
+def _check_type(dist: Distribution, fmi_type: str, where: str) -> None:
+    """Every value the distribution can give is of the FMI type."""
+    def number(x) -> bool:
+        return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+    if dist.kind != "choice":
+        if fmi_type != "Real":
+            raise ConfigError(f"{where} is {fmi_type}; {dist.kind} draws real numbers (use choice = [...])")
+        return
+    fits = {"Real": lambda x: number(x) and math.isfinite(x), "Integer": lambda x: isinstance(x, int) and not isinstance(x, bool),
+            "Boolean": lambda x: isinstance(x, bool), "String": lambda x: isinstance(x, str)}.get(fmi_type)
+    bad = [x for x in dist.args if fits is None or not fits(x)]
+    if bad:
+        raise ConfigError(f"{where} is {fmi_type}; choice holds {bad[0]!r}, which is not")
 
 
 def _distribution(table: dict, where: str) -> Distribution:

@@ -66,7 +66,7 @@ def compile_shared(sources: list[Path], output: Path, extra_flags: list[str] | N
         raise BuildError(f"C compiler '{cc}' not found (set CC or install gcc)")
     cmd = [cc, *CFLAGS, *(extra_flags or []), "-shared", "-I", str(sources[0].parent),
            "-o", str(output), *map(str, sources), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, start_new_session=True)  # Ctrl-C: finish, then stop
     if proc.returncode != 0:
         errors = [line for line in proc.stderr.splitlines() if "error" in line] or [proc.stderr.strip()]
         raise BuildError(f"compiling {MODEL_NAME} failed: {errors[0]}")

@@ -38,9 +38,12 @@ class PlantModel:
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Model
 
-        from cosim.fmi2_ctypes import LogCapture
+        from cosim.fmi2_ctypes import LogCapture, archive_problem
 
         self.fmu_path = Path(fmu)
+        problem = archive_problem(self.fmu_path)
+        if problem:
+            raise PlantError(f"{self.fmu_path}: {problem}")
         self.md = read_model_description(str(self.fmu_path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.start = {v.name: float(v.start) for v in self.md.modelVariables if v.start is not None}

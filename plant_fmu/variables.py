@@ -60,7 +60,7 @@ UNIT_NAMES = {u.name for u in UNITS}
 
 @dataclass(frozen=True)
 class Variable:
-    """One FMI scalar variable of type Real."""
+    """One FMI scalar variable, Real unless `type` says Integer (held as an exact double in r[])."""
 
     name: str
     causality: str  # parameter | input | output | local
@@ -74,6 +74,7 @@ class Variable:
     depends: tuple[str, ...] = ()
     # Parameters whose default is the trim point, filled in by the builder.
     trimmed: bool = False
+    type: str = "Real"  # Real | Integer
 
     @property
     def initial(self) -> str | None:
@@ -174,7 +175,6 @@ _LIMITS = [
 _UNCERTAINTY = [
     ("tau_Phi", "s", 0.0, "time constant of the fuel-flow actuator lag (0: no lag)"),
     ("tau_delta_e", "s", 0.0, "time constant of the elevator actuator lag (0: no lag)"),
-    ("noise_seed", None, 0.0, "seed of the sensor noise (an integer >= 0; one per run)"),
     ("sigma_V_meas", "ft/s", 0.0, "standard deviation of the V sensor noise (0: none)"),
     ("sigma_h_meas", "ft", 0.0, "standard deviation of the h sensor noise (0: none)"),
     ("sigma_gamma_meas", "rad", 0.0, "standard deviation of the gamma sensor noise (0: none)"),
@@ -216,6 +216,8 @@ def _build_table() -> list[Variable]:
                               start=_SEED_INITIAL[name], trimmed=name in _TRIMMED_STATES))
     for name, unit, value, desc in _COEFFICIENTS + _LIMITS + _UNCERTAINTY:
         table.append(Variable(name, "parameter", "fixed", unit, desc, start=value))
+    table.append(Variable("noise_seed", "parameter", "fixed", None,
+                          "seed of the sensor noise (an integer >= 0; one per run)", start=0, type="Integer"))
     table.append(Variable("solver_step", "parameter", "fixed", "s",
                           "internal fixed step of the co-simulation RK4 solver", start=1e-3))
     return table
@@ -242,6 +244,8 @@ def _check_table() -> None:
     for i, s in enumerate(STATES):
         assert VARIABLES[i].name == s and VARIABLES[n + i].derivative_of == s
     for v in VARIABLES:
+        assert v.type in ("Real", "Integer"), v.name
+        assert v.type == "Real" or (v.unit is None and v.nominal is None and v.causality == "parameter"), v.name
         assert v.unit is None or v.unit in UNIT_NAMES, v.unit
         assert all(d in STATES or d in INPUTS for d in v.depends), v.name
     assert len(BY_NAME) == len(VARIABLES)

@@ -43,6 +43,7 @@ class Instance:
         cls = FMU2Slave if kind == "cs" else FMU2Model
         ident = (md.coSimulation if kind == "cs" else md.modelExchange).modelIdentifier
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.type = {v.name: v.type for v in md.modelVariables}
         self.log = LogCapture()
         self.fmu = cls(guid=md.guid, unzipDirectory=str(unzip_dir), modelIdentifier=ident, instanceName=name)
         self.fmu.instantiate(callbacks=self.log.callbacks)
@@ -53,7 +54,12 @@ class Instance:
         self.fmu.exitInitializationMode()
 
     def set(self, **values: float) -> None:
-        self.fmu.setReal([self.vr[k] for k in values], list(values.values()))
+        reals = {k: v for k, v in values.items() if self.type[k] == "Real"}
+        ints = {k: v for k, v in values.items() if self.type[k] == "Integer"}
+        if reals:
+            self.fmu.setReal([self.vr[k] for k in reals], list(reals.values()))
+        if ints:
+            self.fmu.setInteger([self.vr[k] for k in ints], list(ints.values()))
 
     def get(self, *names: str) -> list[float]:
         return self.fmu.getReal([self.vr[k] for k in names])

@@ -64,6 +64,7 @@ def test_zip_without_model_description(tmp_path, capsys):
     assert code == 1 and "no modelDescription.xml in the archive" in out
 
 
-def test_missing_file(tmp_path, capsys):
-    code, out = check(capsys, tmp_path / "nothing.fmu")
-    assert code == 1 and "no such file" in out
+def test_a_missing_file_is_bad_input(tmp_path, capsys):
+    assert main(["check-controller", str(tmp_path / "nothing.fmu")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hfv-cosim: error:") and "nothing.fmu: no such file" in err[0]

@@ -130,7 +130,7 @@ def test_unknown_parameter_of_an_fmu(cli_env, capsys):
 
 def test_negative_step(cli_env, capsys):
     assert main(["run", "--step", "-1"]) == 2
-    assert "--step must be positive" in one_error_line(capsys)
+    assert "argument --step: must be > 0, got -1" in one_error_line(capsys)
 
 
 def test_stop_time_shorter_than_one_step(cli_env, capsys):

@@ -9,6 +9,7 @@ import pytest
 
 from cosim.cli import main
 from cosim.master import Component, Master, System
+from cosim.recording import CsvStream
 from cosim.results import write_csv
 from cosim.run import run_scenario
 
@@ -66,11 +67,11 @@ def test_a_failed_write_leaves_the_previous_file_whole(plant_fmu, tmp_path, monk
     path = write_csv(tmp_path / "result.csv", result)
     before = path.read_bytes()
 
-    def broken(f, data, **kwargs):
-        f.write("0.0,1")
+    def broken(self, times, values):
+        self._f.write("0.0,1")
         raise OSError("disk full")
 
-    monkeypatch.setattr(np, "savetxt", broken)
+    monkeypatch.setattr(CsvStream, "write", broken)
     with pytest.raises(OSError):
         write_csv(path, result)
     assert path.read_bytes() == before

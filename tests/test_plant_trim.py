@@ -97,7 +97,7 @@ def test_trim_cli_prints_a_table_and_json(plant_fmu, capsys, point):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--V", "-5"], "positive"),
+    (["--V", "-5"], "argument --V: must be > 0"),
     (["--param", "m"], "NAME=VALUE"),
     (["--param", "m=abc"], "not a number"),
     (["--param", "no_such=1"], "no_such"),

@@ -28,7 +28,7 @@ def test_measurements_are_the_states_by_default(make_instance):
 
 
 def test_noise_has_the_requested_statistics(make_instance):
-    noise = measurements(make_instance, 4000, 1e-3, noise_seed=7.0, **SIGMA)
+    noise = measurements(make_instance, 4000, 1e-3, noise_seed=7, **SIGMA)
     sigmas = np.array(list(SIGMA.values()))
     np.testing.assert_allclose(noise.std(axis=0) / sigmas, 1.0, atol=0.05)
     assert np.all(np.abs(noise.mean(axis=0)) / sigmas < 0.1)
@@ -37,12 +37,12 @@ def test_noise_has_the_requested_statistics(make_instance):
 
 
 def test_noise_is_deterministic_per_seed_and_independent_of_the_stepping(make_instance):
-    a = measurements(make_instance, 200, 1e-3, noise_seed=3.0, **SIGMA)
-    b = measurements(make_instance, 200, 1e-3, noise_seed=3.0, **SIGMA)
-    c = measurements(make_instance, 200, 1e-3, noise_seed=4.0, **SIGMA)
+    a = measurements(make_instance, 200, 1e-3, noise_seed=3, **SIGMA)
+    b = measurements(make_instance, 200, 1e-3, noise_seed=3, **SIGMA)
+    c = measurements(make_instance, 200, 1e-3, noise_seed=4, **SIGMA)
     assert np.array_equal(a, b) and not np.allclose(a, c)
     # The draw at t depends on t only: stepping 0.5 ms sees the same noise at the whole milliseconds.
-    half = measurements(make_instance, 400, 5e-4, noise_seed=3.0, **SIGMA)
+    half = measurements(make_instance, 400, 5e-4, noise_seed=3, **SIGMA)
     np.testing.assert_array_equal(half[1::2], a)
 
 
@@ -67,11 +67,17 @@ def test_without_lag_the_command_acts_at_once(make_instance):
     assert inst.get("Phi_applied")[0] == pytest.approx(phi0 + 0.1)
 
 
-@pytest.mark.parametrize("name, value", [("tau_Phi", -0.1), ("noise_seed", 1.5), ("noise_seed", -1.0),
-                                         ("sigma_h_meas", -1.0)])
+@pytest.mark.parametrize("name, value", [("tau_Phi", -0.1), ("noise_seed", -1), ("sigma_h_meas", -1.0)])
 def test_invalid_uncertainty_parameters_are_refused(make_instance, name, value):
     with pytest.raises(FMICallException):
         make_instance("cs", **{name: value})
+
+
+def test_the_noise_seed_is_an_integer_and_refused_as_a_real(make_instance, vr):
+    inst = make_instance("cs")
+    assert inst.type["noise_seed"] == "Integer" and inst.fmu.getInteger([vr["noise_seed"]]) == [0]
+    with pytest.raises(FMICallException):
+        inst.fmu.getReal([vr["noise_seed"]])
 
 
 def test_an_actuator_lag_shorter_than_the_solver_step_stays_stable(make_instance):

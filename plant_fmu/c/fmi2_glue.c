@@ -302,7 +302,8 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     if (!inst) return fmi2Error;
     if (nvr > 0 && (!vr || !value)) return fail(inst, "fmi2GetReal: NULL array");
     for (i = 0; i < nvr; i++)
-        if (vr[i] >= NR) return fail(inst, "fmi2GetReal: unknown value reference %u", (unsigned)vr[i]);
+        if (vr[i] >= NR || model_variables[vr[i]].type != TYPE_REAL)
+            return fail(inst, "fmi2GetReal: unknown value reference %u", (unsigned)vr[i]);
     refresh(inst);
     for (i = 0; i < nvr; i++) {
         value[i] = inst->d.r[vr[i]];
@@ -324,7 +325,8 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     /* Check all, then apply all: a rejected call changes nothing. */
     for (i = 0; i < nvr; i++) {
         const VariableInfo *v;
-        if (vr[i] >= NR) return fail(inst, "fmi2SetReal: unknown value reference %u", (unsigned)vr[i]);
+        if (vr[i] >= NR || model_variables[vr[i]].type != TYPE_REAL)
+            return fail(inst, "fmi2SetReal: unknown value reference %u", (unsigned)vr[i]);
         v = &model_variables[vr[i]];
         if (v->causality == CAUSALITY_OUTPUT || v->causality == CAUSALITY_LOCAL)
             return fail(inst, "fmi2SetReal: %s is calculated by the FMU and cannot be set", v->name);
@@ -339,7 +341,44 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     return fmi2OK;
 }
 
-/* The model has Real variables only: any other type's value reference is unknown. */
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    size_t i;
+    Instance *inst = enter(c, "fmi2GetInteger", AFTER_INIT);
+    if (!inst) return fmi2Error;
+    if (nvr > 0 && (!vr || !value)) return fail(inst, "fmi2GetInteger: NULL array");
+    for (i = 0; i < nvr; i++)
+        if (vr[i] >= NR || model_variables[vr[i]].type != TYPE_INTEGER)
+            return fail(inst, "fmi2GetInteger: unknown value reference %u", (unsigned)vr[i]);
+    for (i = 0; i < nvr; i++) value[i] = (fmi2Integer)inst->d.r[vr[i]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
+{
+    size_t i;
+    Instance *inst = enter(c, "fmi2SetInteger", Instantiated | InitializationMode | EventMode |
+                           ContinuousTimeMode | StepComplete);
+    int before_start;
+    if (!inst) return fmi2Error;
+    before_start = (inst->d.state & (Instantiated | InitializationMode)) != 0;
+    if (nvr > 0 && (!vr || !value)) return fail(inst, "fmi2SetInteger: NULL array");
+    for (i = 0; i < nvr; i++) {
+        const VariableInfo *v;
+        if (vr[i] >= NR || model_variables[vr[i]].type != TYPE_INTEGER)
+            return fail(inst, "fmi2SetInteger: unknown value reference %u", (unsigned)vr[i]);
+        v = &model_variables[vr[i]];
+        /* Every Integer variable is a fixed parameter (variables.py checks it). */
+        if (!before_start)
+            return fail(inst, "fmi2SetInteger: %s is a fixed parameter and cannot be set in state %s",
+                        v->name, state_name(inst->d.state));
+    }
+    for (i = 0; i < nvr; i++) inst->d.r[vr[i]] = (double)value[i];
+    inst->d.stale = 1;
+    return fmi2OK;
+}
+
+/* The model has Real and Integer variables only: any other type's value reference is unknown. */
 #define NO_VARIABLES_OF_TYPE(fname, T, allowed)                                              \
     fmi2Status fname(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, T value[])   \
     {                                                                                         \
@@ -351,10 +390,8 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     }
 
 #define SETTABLE (Instantiated | InitializationMode | EventMode | StepComplete)
-NO_VARIABLES_OF_TYPE(fmi2GetInteger, fmi2Integer, AFTER_INIT)
 NO_VARIABLES_OF_TYPE(fmi2GetBoolean, fmi2Boolean, AFTER_INIT)
 NO_VARIABLES_OF_TYPE(fmi2GetString, fmi2String, AFTER_INIT)
-NO_VARIABLES_OF_TYPE(fmi2SetInteger, const fmi2Integer, SETTABLE)
 NO_VARIABLES_OF_TYPE(fmi2SetBoolean, const fmi2Boolean, SETTABLE)
 NO_VARIABLES_OF_TYPE(fmi2SetString, const fmi2String, SETTABLE)
 

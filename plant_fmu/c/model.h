@@ -1,7 +1,7 @@
 /* What a model provides to the generic FMI 2.0 glue (fmi2_glue.c).
  *
- * A model keeps all its real variables in one array r[MODEL_N_REALS] indexed
- * by value reference (model_variables.h, generated from plant_fmu/variables.py).
+ * A model keeps all its variables in one array r[MODEL_N_REALS] of doubles indexed
+ * by value reference (an Integer variable holds a whole number there, exactly) (model_variables.h, generated from plant_fmu/variables.py).
  * The states occupy value references 0 .. MODEL_N_STATES-1 and their
  * derivatives the next MODEL_N_STATES, so a state vector is a view into r.
  */
@@ -24,10 +24,16 @@ typedef enum {
     VARIABILITY_CONTINUOUS
 } Variability;
 
+typedef enum {
+    TYPE_REAL,
+    TYPE_INTEGER
+} VariableType;
+
 typedef struct {
     const char *name;
     Causality causality;
     Variability variability;
+    VariableType type;
     double start;
     double nominal;
 } VariableInfo;

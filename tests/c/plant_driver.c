@@ -9,7 +9,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
-#include "model_variables.h"
+#include "model.h"
 
 static int failures = 0;
 static int logged = 0;
@@ -56,17 +56,18 @@ static void cosimulation(void)
     fmi2FMUstate state = NULL, copy = NULL;
     fmi2Boolean terminated;
     fmi2Byte *bytes;
-    size_t size, i;
+    size_t size, i, n_real = 0;
     int k;
     fmi2Component c = start(fmi2CoSimulation);
 
-    for (i = 0; i < MODEL_N_REALS; i++) all[i] = (fmi2ValueReference)i;
+    for (i = 0; i < MODEL_N_REALS; i++)
+        if (model_variables[i].type == TYPE_REAL) all[n_real++] = (fmi2ValueReference)i;
     EXPECT(fmi2GetReal(c, in, 2, u), fmi2OK);
     for (k = 0; k < 2000; k++) {
         u[1] += 1e-6 * sin(k * 0.01);
         EXPECT(fmi2SetReal(c, in, 2, u), fmi2OK);
         EXPECT(fmi2DoStep(c, k * 1e-3, 1e-3, fmi2True), fmi2OK);
-        EXPECT(fmi2GetReal(c, all, MODEL_N_REALS, values), fmi2OK);
+        EXPECT(fmi2GetReal(c, all, n_real, values), fmi2OK);
         if (k == 1000) EXPECT(fmi2GetFMUstate(c, &state), fmi2OK);
     }
     EXPECT(fmi2DoStep(c, 2.0, 0.0025, fmi2True), fmi2OK); /* partial sub-step */
@@ -91,7 +92,7 @@ static void cosimulation(void)
     EXPECT(fmi2GetBooleanStatus(c, fmi2Terminated, &terminated), fmi2OK);
     EXPECT(fmi2GetRealStatus(c, fmi2LastSuccessfulTime, &last), fmi2OK);
     if (!terminated || last <= 1.0) { fprintf(stderr, "no discard\n"); failures++; }
-    EXPECT(fmi2GetReal(c, all, MODEL_N_REALS, values), fmi2OK);
+    EXPECT(fmi2GetReal(c, all, n_real, values), fmi2OK);
     EXPECT(fmi2SetFMUstate(c, state), fmi2OK);
     EXPECT(fmi2FreeFMUstate(c, &state), fmi2OK);
 

@@ -128,8 +128,7 @@ int model_check_parameters(const double *r, char reason[MODEL_REASON_SIZE])
             P(delta_e_min), P(delta_e_max));
     REQUIRE(P(tau_Phi) >= 0 && P(tau_delta_e) >= 0, "actuator time constants tau_Phi = %g, tau_delta_e = %g "
             "must not be negative", P(tau_Phi), P(tau_delta_e));
-    REQUIRE(P(noise_seed) >= 0 && P(noise_seed) <= 9.0e15 && P(noise_seed) == floor(P(noise_seed)),
-            "noise_seed = %g must be a whole number between 0 and 9e15", P(noise_seed));
+    REQUIRE(P(noise_seed) >= 0, "noise_seed = %.0f must be >= 0", P(noise_seed));
     REQUIRE(P(sigma_V_meas) >= 0 && P(sigma_h_meas) >= 0 && P(sigma_gamma_meas) >= 0 && P(sigma_theta_meas) >= 0
             && P(sigma_Q_meas) >= 0, "sensor noise standard deviations must not be negative");
     return 0;
