@@ -152,11 +152,28 @@ def _collect(client, tasks, blobs, shas, key, samples, finished, ok_count, bound
                 progress(finished, samples, f"success {ok_count}/{finished}")
 
 
+def _plan(unc, expanded, seed: int, samples: int, scheme: str) -> dict:
+    """What the draws of a campaign span: {'fmu.var': [min, max] or sorted choices}, schemes and count."""
+    values: dict[str, list] = {}
+    schemes: dict[str, int] = {}
+    for i in range(samples):
+        overrides, drawn_scheme = unc.draw(seed, i, expanded)
+        for ref, value in flat_parameters(overrides).items():
+            values.setdefault(ref, []).append(value)
+        schemes[drawn_scheme or scheme] = schemes.get(drawn_scheme or scheme, 0) + 1
+    spans = {ref: ([min(v), max(v)] if all(isinstance(x, (int, float)) for x in v) else sorted(set(map(str, v))))
+             for ref, v in values.items()}
+    return {"samples": samples, "parameters": spans, "schemes": schemes}
+
+
 def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str, out_dir: Path | str,
                  seed: int = 0, workers: int = 2, scheduler: str | None = None, timeout: float = 600.0,
                  stop_time: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
-                 progress=None, interrupt: Interrupt = INTERRUPT) -> dict:
+                 progress=None, interrupt: Interrupt = INTERRUPT, dry_run: bool = False) -> dict:
     """Run (or resume) the campaign into out_dir and return its summary.
+
+    dry_run: check everything and draw the parameter sets, run nothing, write nothing;
+    returns the ranges drawn.
 
     Ctrl-C stops collecting: the finished runs are in runs.jsonl and the summary, the
     others are cancelled and run when the same command is given again.
@@ -178,6 +195,8 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
     parameters = {name: {v.name: v for v in f.md.modelVariables if v.causality == "parameter"}
                   for name, f in master.fmus.items()}
     expanded = unc.expand(parameters)
+    if dry_run:
+        return _plan(unc, expanded, seed, samples, sc.scheme)
     blobs, comp_fmu = {}, {}
     for comp in system.components:
         data = Path(comp.fmu).read_bytes()

@@ -292,6 +292,16 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     from .progress import ProgressBar
 
     out = Path(args.out or f"results/campaign-{Path(args.scenario).stem}-{Path(args.controller).stem}")
+    if args.dry_run:
+        plan = run_campaign(args.scenario, args.controller, args.samples, args.uncertainty, out, seed=args.seed,
+                            workers=args.workers, scheduler=args.scheduler, timeout=args.timeout,
+                            stop_time=args.stop_time, build_dir=args.build_dir, dry_run=True)
+        print(f"campaign of {plan['samples']} runs checked (nothing was run); the draws span:")
+        for ref, span in plan["parameters"].items():
+            print(f"  {ref:<28} " + (f"{span[0]:.6g} .. {span[1]:.6g}" if len(span) == 2 and
+                                     all(isinstance(x, (int, float)) for x in span) else ", ".join(span)))
+        print("  scheme                       " + ", ".join(f"{k} x{v}" for k, v in plan["schemes"].items()))
+        return EXIT_OK
     bar = ProgressBar("campaign")
     try:
         summary = run_campaign(args.scenario, args.controller, args.samples, args.uncertainty, out, seed=args.seed,
@@ -400,6 +410,8 @@ def make_parser() -> argparse.ArgumentParser:
     group.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--timeout", type=POSITIVE, default=600.0, help="seconds after which a run counts as hung")
     p.add_argument("--stop-time", type=POSITIVE, help="end time of every run (default: the scenario's)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="check the scenario, the uncertainty file and the FMUs, show what the draws span, run nothing")
     p.add_argument("--out", help="output directory (default results/campaign-SCENARIO-CONTROLLER)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_campaign)

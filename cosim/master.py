@@ -363,6 +363,9 @@ class Master:
                                                 rec_plan, record_every, block, intr)
                     if failure:
                         status, reason = failure
+                        if status == "interrupted" and done % record_every:
+                            # Stopped between two steps: every FMU is at this point, so it is recorded too.
+                            self._record(rec_plan, block, start_time + done * step)
                         break
                     if done == n_steps and done % record_every:
                         self._record(rec_plan, block, stop_time)

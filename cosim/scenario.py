@@ -19,6 +19,7 @@ from .figures import check_figures
 from .master import SCHEMES, Component, ConfigError, Contract, System
 
 BUILTIN = "builtin:"
+DEFAULT_RECORD_EVERY = 10  # a scenario without record_every records every 10th communication point
 PROJECT_SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"  # the project's own files
 
 
@@ -233,7 +234,7 @@ def load_scenario(name_or_file: str) -> Scenario:
     stop = r.get("stop_time", float, check=lambda v: v > start, expect=f"a number greater than start_time {start}")
     step = r.get("step", float, 1e-3, check=lambda v: v > 0, expect="a positive number")
     scheme = r.get("scheme", str, "gauss-seidel", check=lambda v: v in SCHEMES, expect=" or ".join(SCHEMES))
-    every = r.get("record_every", int, 1, check=lambda v: v >= 1, expect="a positive integer")
+    every = r.get("record_every", int, DEFAULT_RECORD_EVERY, check=lambda v: v >= 1, expect="a positive integer")
     pt = r.table("parameters")
     parameters = {}
     for fmu in pt.data:

@@ -107,6 +107,7 @@ def build_dir(plant_fmu, tmp_path_factory) -> Path:
     catalog.reference(d)
     catalog.controller("lqr", d)
     catalog.controller("sacd", d)
+    catalog.controller("nbc", d)
     return d
 
 
@@ -178,3 +179,37 @@ def test_fmu(tmp_path_factory):
         return built[module]
 
     return make
+
+
+ROOT = Path(__file__).resolve().parent.parent
+# What must never reach a user's terminal: glibc and sanitizer reports, Python fatal errors, tracebacks.
+FATAL_MARKS = ("corrupted", "double free", "free(): ", "malloc(): ", "Fatal Python error", "AddressSanitizer",
+               "runtime error:", "Segmentation fault", "Traceback (most recent call last)", "core dumped")
+
+
+def assert_no_fatal_output(text: str) -> None:
+    for mark in FATAL_MARKS:
+        assert mark not in text, f"{mark!r} in the output:\n{text[-3000:]}"
+
+
+@pytest.fixture(scope="session")
+def pid_fmu(tmp_path_factory) -> Path:
+    """The PID example of docs/controllers.md, built with pythonfmu in a fresh interpreter."""
+    import subprocess
+    import sys
+
+    dest = tmp_path_factory.mktemp("pid")
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(ROOT / "examples" / "pid_controller.py"),
+                    "--dest", str(dest)], check=True, capture_output=True)
+    return dest / "PidController.fmu"
+
+
+@pytest.fixture
+def scratch(tmp_path, build_dir):
+    """A fresh directory with a copy of the scenarios, and the environment of a CLI child run there."""
+    import os
+
+    shutil.copytree(ROOT / "scenarios", tmp_path / "scenarios")
+    env = dict(os.environ, HFV_COSIM_BUILD_DIR=str(build_dir), PYTHONPATH=str(ROOT))
+    env.pop("HFV_COSIM_DEBUG", None)
+    return tmp_path, env

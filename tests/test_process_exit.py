@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -26,12 +25,6 @@ def assert_clean(proc: subprocess.CompletedProcess, expected_exit: int = 0) -> N
     assert "Invalid read" not in proc.stderr and "Invalid write" not in proc.stderr, proc.stderr[-4000:]
     assert "ERROR SUMMARY: 0 errors" in proc.stderr, proc.stderr[-4000:]
     assert proc.returncode == expected_exit, proc.stderr[-4000:]
-
-
-@pytest.fixture
-def scratch(tmp_path, build_dir):
-    shutil.copytree(ROOT / "scenarios", tmp_path / "scenarios")
-    return tmp_path, dict(os.environ, HFV_COSIM_BUILD_DIR=str(build_dir), PYTHONPATH=str(ROOT))
 
 
 @needs_valgrind

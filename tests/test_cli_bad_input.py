@@ -1,0 +1,135 @@
+"""Bad input of every class: exit 2 in seconds, one line naming what is at fault, nothing simulated.
+
+Each case is a real `hfv-cosim` process in a fresh directory with a copy of the scenarios.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from .conftest import ROOT, assert_no_fatal_output
+
+SYSTEM = (ROOT / "scenarios" / "hfv-system.toml").read_text()
+NOMINAL = (ROOT / "scenarios" / "nominal.toml").read_text()
+UNCERTAINTY = (ROOT / "scenarios" / "uncertainty-default.toml").read_text()
+
+
+def _system_with(d: Path, extra: str) -> str:
+    (d / "scenarios" / "bad-system.toml").write_text(SYSTEM + "\n" + extra)
+    (d / "scenarios" / "bad.toml").write_text(NOMINAL.replace('"hfv-system.toml"', '"bad-system.toml"'))
+    return "scenarios/bad.toml"
+
+
+def _figure(panels: str, more: str = "") -> str:
+    return f'[[figures]]\nfile = "extra.png"\n{more}panels = [{panels}]\n'
+
+
+def _absolute_member_fmu(d: Path, lqr: Path) -> str:
+    bad = d / "Evil.fmu"
+    with zipfile.ZipFile(lqr) as src, zipfile.ZipFile(bad, "w") as dst:
+        for item in src.infolist():
+            dst.writestr(item, src.read(item))
+        dst.writestr("/tmp/hfv-evil.txt", "outside")
+    return str(bad)
+
+
+# (case id, setup(d, build_dir) -> list of args, what the one line must say)
+CASES = [
+    ("out-is-a-file", lambda d, b: (d / "taken").write_text("x") and
+     ["run", "--controller", "lqr", "--out", "taken"], "taken: cannot create the output directory"),
+    ("out-under-a-file", lambda d, b: (d / "plain").write_text("x") and
+     ["run", "--controller", "lqr", "--out", "plain/sub"], "plain/sub: cannot create the output directory"),
+    ("junit-not-writable", lambda d, b: (d / "f").write_text("x") and
+     ["gate", "--controller", "lqr", "--max-h-err", "3", "--junit", "f/report.xml"], "cannot create the output"),
+    ("figure-unknown-key", lambda d, b: ["run", "--controller", "lqr", "--scenario", _system_with(
+        d, _figure('{ series = ["plant.V"] }', 'colour = "red"\n'))], "figures[6]: 'colour' is not a known key"),
+    ("figure-outside-out", lambda d, b: ["run", "--controller", "lqr", "--scenario", _system_with(
+        d, _figure('{ series = ["plant.V"] }').replace("extra.png", "../../escape.png"))],
+     "must stay inside the output directory"),
+    ("figure-bad-pair", lambda d, b: ["run", "--controller", "lqr", "--scenario", _system_with(
+        d, _figure('{ error = ["plant.V"] }'))], "'error' must be a pair"),
+    ("figure-bad-scale", lambda d, b: ["run", "--controller", "lqr", "--scenario", _system_with(
+        d, _figure('{ series = ["plant.V"], scale = "big" }'))], "'scale' must be a finite number"),
+    ("figure-not-recorded", lambda d, b: ["run", "--controller", "lqr", "--scenario", _system_with(
+        d, _figure('{ series = ["plant.qbar"] }'))], "figures[6] (extra.png): plant.qbar is not recorded"),
+    ("gate-untracked-signal", lambda d, b: ["gate", "--controller", "lqr", "--max-err", "gamma=1"],
+     "--max-err gamma: the scenario tracks no signal 'gamma'"),
+    ("compare-step-nan", lambda d, b: ["compare", "--step", "nan"], "argument --step: nan is not a finite number"),
+    ("compare-timeout-negative", lambda d, b: ["compare", "--timeout", "-1"], "argument --timeout: must be > 0"),
+    ("campaign-stop-negative", lambda d, b: ["campaign", "--samples", "2", "--stop-time", "-1"],
+     "argument --stop-time: must be > 0"),
+    ("export-ssp-step-inf", lambda d, b: ["export-ssp", "--step", "inf", "--out", "x.ssp"],
+     "argument --step: inf is not a finite number"),
+    ("record-every-zero", lambda d, b: ["run", "--record-every", "0"], "argument --record-every: must be >= 1"),
+    ("uncertainty-strings-for-a-real", lambda d, b: (d / "u.toml").write_text(
+        '[parameter."plant.m"]\nchoice = ["light", "heavy"]\n') and
+     ["campaign", "--controller", "lqr", "--samples", "2", "--uncertainty", "u.toml"],
+     "'plant.m' is Real; choice holds 'light'"),
+    ("uncertainty-seed-names-nothing", lambda d, b: (d / "u.toml").write_text('per_run_seed = "plant.nothing"\n') and
+     ["campaign", "--controller", "lqr", "--samples", "2", "--uncertainty", "u.toml"],
+     "per_run_seed = 'plant.nothing' names no parameter"),
+    ("uncertainty-seed-is-real", lambda d, b: (d / "u.toml").write_text('per_run_seed = "plant.m"\n') and
+     ["campaign", "--controller", "lqr", "--samples", "2", "--uncertainty", "u.toml"],
+     "is a Real parameter; a seed must be an Integer"),
+    ("fmu-member-outside", lambda d, b: ["run", "--controller", _absolute_member_fmu(d, b / "LqrController.fmu")],
+     "would be unpacked outside the FMU's folder"),
+    ("trim-not-a-zip", lambda d, b: (d / "notzip.fmu").write_text("hello") and
+     ["trim", "--fmu", "notzip.fmu"], "notzip.fmu: not an FMU (not a zip archive)"),
+    ("scenario-parameter", lambda d, b: (d / "scenarios" / "p.toml").write_text(
+        NOMINAL.replace("[parameters.plant]", "[parameters.plant]\nno_such = 1.0")) and
+     ["run", "--controller", "lqr", "--scenario", "scenarios/p.toml"],
+     "scenarios/p.toml [parameters.plant]: parameters of 'plant'"),
+    ("set-parameter", lambda d, b: ["run", "--controller", "lqr", "--set", "plant.m=-1e400"],
+     "--set plant.m: -1e400 is not finite"),
+    ("set-unknown-variable", lambda d, b: ["run", "--controller", "lqr", "--set", "plant.no_such=1"],
+     "--set: parameters of 'plant': FMU 'plant' (HfvPlant.fmu) has no variable 'no_such'"),
+    ("check-controller-missing", lambda d, b: ["check-controller", "missing.fmu"], "missing.fmu: no such file"),
+]
+
+
+def test_every_class_of_bad_input_is_refused_in_seconds_before_anything_runs(scratch, build_dir, tmp_path):
+    cwd, env = scratch
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    env = dict(env, TMPDIR=str(temp))
+
+    def one(case):
+        name, setup, expected = case
+        d = cwd / name
+        d.mkdir()
+        (d / "scenarios").mkdir()
+        for f in (cwd / "scenarios").iterdir():
+            (d / "scenarios" / f.name).write_text(f.read_text())
+        args = setup(d, build_dir)
+        t0 = time.monotonic()
+        proc = subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=d, env=env, capture_output=True,
+                              text=True, timeout=120)
+        return name, args, expected, proc, time.monotonic() - t0, d
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(one, CASES))
+    wrong = []
+    for name, args, expected, proc, seconds, d in results:
+        lines = proc.stderr.strip().splitlines()
+        if not (proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("hfv-cosim: error: ")
+                and expected in lines[0]):
+            wrong.append(f"{name}: exit {proc.returncode}: {proc.stderr.strip()[-500:]}")
+        assert_no_fatal_output(proc.stderr + proc.stdout)
+        assert seconds < 15, f"{name} took {seconds:.1f} s"
+        assert not list(d.rglob("result.csv*")), f"{name}: something was simulated"
+    assert not wrong, "\n".join(wrong)
+    assert list(temp.iterdir()) == []  # no unpacked FMU folder left behind
+
+
+@pytest.mark.parametrize("args", [["run", "--help"], ["campaign", "--help"]])
+def test_help_exits_0(args, capsys):
+    from cosim.cli import main
+
+    assert main(args) == 0
