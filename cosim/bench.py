@@ -3,7 +3,8 @@
 (a) the floor: the FMI calls the system needs per step (getReal into the
     destination's buffer, setReal, doStep on each FMU) as straight-line code
     with preallocated ctypes buffers and no checks;
-(b) this master (Gauss-Seidel and Jacobi, recording every 10th point);
+(b) this master (Gauss-Seidel and Jacobi, recording every 10th point in memory;
+    and Gauss-Seidel writing result.csv as it goes, as `hfv-cosim run` does);
 (c) FMPy's `simulate_ssp` on the exported SSP;
 (d) libcosim (libcosimpy) on the exported SSP.
 All run the same FMUs in this process, one after the other.
@@ -43,8 +44,13 @@ def _floor(master, seconds: float, step: float) -> float:
             f.close()
 
 
-def _ours(master, seconds: float, step: float, scheme: str) -> float:
-    r = master.run(seconds, step, scheme, record_every=10)
+def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None = None) -> float:
+    from .recording import CsvStream
+
+    sinks = [CsvStream(csv_dir / "result.csv")] if csv_dir else []
+    r = master.run(seconds, step, scheme, record_every=10, sinks=sinks)
+    for sink in sinks:
+        sink.finish()
     if r.status != "ok":
         raise RuntimeError(f"benchmark run ended with {r.status}: {r.reason}")
     return 1e6 * r.loop_time / r.steps
@@ -91,6 +97,8 @@ def measure(scenario: str = "nominal", controller: str | None = None, seconds: f
             "(a) floor: bare FMI calls": lambda: _floor(master, seconds, step),
             "(b) hfv-cosim master, Gauss-Seidel": lambda: _ours(master, seconds, step, "gauss-seidel"),
             "(b) hfv-cosim master, Jacobi": lambda: _ours(master, seconds, step, "jacobi"),
+            "(b) ... Gauss-Seidel, streaming result.csv": lambda: _ours(master, seconds, step, "gauss-seidel",
+                                                                       Path(tmp)),
             "(c) fmpy simulate_ssp": lambda: _simulate_ssp(ssp, master, seconds, step),
             "(d) libcosim (libcosimpy)": lambda: _libcosim(ssp, seconds, step),
         }

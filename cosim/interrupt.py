@@ -38,7 +38,8 @@ class Interrupt:
         self._previous = None
 
     def install(self) -> "Interrupt":
-        """Take SIGINT over (main thread only; elsewhere the default stays)."""
+        """Take SIGINT over for a new command (main thread only; elsewhere the default stays)."""
+        self.requested, self.presses = False, 0
         if threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGINT, self._handle)
         return self

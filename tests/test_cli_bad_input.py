@@ -133,3 +133,23 @@ def test_help_exits_0(args, capsys):
     from cosim.cli import main
 
     assert main(args) == 0
+
+
+def test_a_bug_is_one_line_exit_3_and_the_traceback_in_a_file(monkeypatch, capsys, tmp_path):
+    """The last line of defence of the CLI: an exception nobody expected (here planted) is not a traceback."""
+    import cosim.run
+    from cosim.cli import main
+
+    def planted(*args, **kwargs):
+        raise ZeroDivisionError("planted for the test")
+
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.delenv("HFV_COSIM_DEBUG", raising=False)
+    monkeypatch.setattr(cosim.run, "run_scenario", planted)
+    assert main(["run"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "internal error (a bug, please report it): ZeroDivisionError: planted" in err[0]
+    saved = Path(err[0].rsplit("traceback saved in ", 1)[1])
+    assert saved.parent == tmp_path and "planted for the test" in saved.read_text()
