@@ -141,8 +141,8 @@ def _collect(client, tasks, blobs, shas, key, samples, finished, ok_count, bound
             except Exception as exc:  # the worker died under this run (twice): the run failed
                 row = {"index": t["index"], "parameters": flat_parameters(t["overrides"]), "scheme": t["scheme"],
                        "status": "worker-lost", "reason": f"{type(exc).__name__}: {str(exc).splitlines()[0]}"}
-            if interrupt.requested:
-                continue
+            if interrupt.requested or row.get("status") == "interrupted":
+                continue  # not a result: a resume runs it again
             row["success"] = success(row, bounds)
             _append(runs_file, row)
             done[row["index"]] = row

@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
+
+from .interrupt import Interrupt
 
 
 def main() -> int:
     from .master import Component, ConfigError, Master, System
-    from .metrics import run_metrics
+    from .metrics import MetricsStream
     from .scenario import Command, Tracking
 
     task = json.loads(sys.stdin.read())
@@ -25,13 +28,22 @@ def main() -> int:
     system = System(components=components, connections=[tuple(x) for x in task["connections"]],
                     order=task["order"], record=task["record"], optional_record=task["optional_record"],
                     source=f"campaign run {task['index']}")
+    parent, orphaned = os.getppid(), Interrupt()
+
+    def watch_parent(done: float, total: float) -> None:
+        # A worker that died (a cancelled campaign closes its cluster) must not leave this run going.
+        if os.getppid() != parent:
+            orphaned.requested = True
+
+    stream = MetricsStream([Tracking(*t) for t in task["tracking"]], [Command(*c) for c in task["commands"]])
     try:
         result = Master(system).run(task["stop_time"], task["step"], task["scheme"], task["start_time"],
-                                    task["record_every"])
+                                    task["record_every"], progress=watch_parent, interrupt=orphaned,
+                                    sinks=[stream], keep_rows=16)  # metrics only: no series kept
     except ConfigError as exc:
         print(json.dumps({"status": "error", "reason": str(exc).splitlines()[0]}))
         return 0
-    m = run_metrics(result, [Tracking(*t) for t in task["tracking"]], [Command(*c) for c in task["commands"]])
+    m = stream.metrics(result)
     out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in m.items()}
     print(json.dumps(out))
     return 0
