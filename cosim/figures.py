@@ -116,6 +116,8 @@ def write_figures(result: RunResult, figures: list[dict], out_dir: Path | str, t
 
     `stop()` is asked before each figure: when it says so, the rest are skipped.
     """
+    if not figures:
+        return []  # and matplotlib, slow to import, is not needed
     import matplotlib
 
     matplotlib.use("Agg")
