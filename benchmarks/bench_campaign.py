@@ -10,7 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.campaign import run_campaign
+from cosim.jobs.campaign import run_campaign
 
 DEFAULT_SPEC = Path(__file__).resolve().parent.parent / "scenarios" / "uncertainty-default.toml"
 

@@ -18,7 +18,7 @@ from controller.nbc import NbcController
 from controller.nbc_params import NbcParameters
 from controller.sacd import SacdController
 from controller.sacd_params import SacdParameters
-from cosim.run import prepare
+from cosim.jobs.run import prepare
 
 SAMPLE = dict(V=7700.0, h=85000.0, gamma=0.0, theta=0.0287, Q=0.0, V_ref=7700.0, V_ref_dot=0.0,
               h_ref=85000.0, h_ref_dot=0.0, h_ref_ddot=0.0)  # held for 10^5 steps: no error to wind up
@@ -39,7 +39,7 @@ def law_alone(name: str) -> float:
     args = [SAMPLE[k] for k in CONTRACT_INPUTS]
     if name == "lqr":
         from controller.build import lqr_design
-        from cosim.catalog import plant
+        from cosim.config.catalog import plant
 
         d = lqr_design(plant())
         law = LqrLaw(d["gains"], d["Phi_trim"], d["delta_e_trim"], d["theta_trim"])

@@ -18,7 +18,7 @@ from pathlib import Path
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Model, FMU2Slave
 
-from cosim.fmi2_ctypes import CoSimulation, LogCapture, ModelExchange, RawFmu2, binary_path
+from plant_fmu.fmi2_ctypes import CoSimulation, LogCapture, ModelExchange, RawFmu2, binary_path
 from plant_fmu.build import CFLAGS, ensure_built, shipped_sources
 
 

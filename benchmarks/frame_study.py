@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import argparse
 
-from cosim.metrics import run_metrics
-from cosim.run import prepare
+from cosim.reporting.metrics import run_metrics
+from cosim.jobs.run import prepare
 
 TABLE_I = {"V": (-1.0, 0.35), "h": (-2.0, 3.0)}
 

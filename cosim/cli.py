@@ -158,8 +158,8 @@ def _summary(out) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .progress import ProgressBar
-    from .run import run_scenario
+    from .reporting.progress import ProgressBar
+    from .jobs.run import run_scenario
 
     out_dir = args.out or f"results/{Path(args.scenario).stem}"
     bar = ProgressBar(f"{Path(args.scenario).stem}")
@@ -189,8 +189,8 @@ def _ended(out) -> int:
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
-    from .run import prepare
-    from .ssp import export_ssp
+    from .jobs.run import prepare
+    from .jobs.ssp import export_ssp
 
     sc, master = prepare(args.scenario, controller=args.controller, step=args.step, build_dir=args.build_dir)
     out = export_ssp(master, args.out, sc.name, sc.start_time, sc.stop_time, sc.step)
@@ -200,9 +200,9 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .compare import compare
-    from .interrupt import INTERRUPT
-    from .progress import ProgressBar
+    from .jobs.compare import compare
+    from .engine.interrupt import INTERRUPT
+    from .reporting.progress import ProgressBar
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     out = Path(args.out or f"results/compare-{Path(args.scenario).stem}")
@@ -225,8 +225,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_check_controller(args: argparse.Namespace) -> int:
-    from .contract_check import violations
-    from .scenario import load_system
+    from .jobs.contract_check import violations
+    from .config.scenario import load_system
 
     if not Path(args.fmu).is_file():
         raise CliError(f"{args.fmu}: no such file")
@@ -246,9 +246,9 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
 
 
 def cmd_gate(args: argparse.Namespace) -> int:
-    from .gate import cases, write_junit
-    from .run import run_scenario
-    from .scenario import load_scenario
+    from .jobs.gate import cases, write_junit
+    from .jobs.run import run_scenario
+    from .config.scenario import load_scenario
 
     bounds = {}
     if args.max_V_err is not None:
@@ -287,9 +287,9 @@ def cmd_gate(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from .campaign import run_campaign
-    from .interrupt import INTERRUPT
-    from .progress import ProgressBar
+    from .jobs.campaign import run_campaign
+    from .engine.interrupt import INTERRUPT
+    from .reporting.progress import ProgressBar
 
     out = Path(args.out or f"results/campaign-{Path(args.scenario).stem}-{Path(args.controller).stem}")
     if args.dry_run:
@@ -320,13 +320,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import main as bench_main
+    from .jobs.bench import main as bench_main
 
     return bench_main(args)
 
 
 def _add_build_dir(p: argparse.ArgumentParser) -> None:
-    from .catalog import DEFAULT_BUILD_DIR
+    from .config.catalog import DEFAULT_BUILD_DIR
 
     p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", str(DEFAULT_BUILD_DIR)),
                    help=f"where the FMUs are built on first use (default {DEFAULT_BUILD_DIR}, "
@@ -337,8 +337,8 @@ def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="hfv-cosim", description=__doc__)
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
-    from .catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER
-    from .scenario import PROJECT_SCENARIOS
+    from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER
+    from .config.scenario import PROJECT_SCENARIOS
 
     p = sub.add_parser("run", help="run a scenario (the default job): result.csv, metrics.json, figures")
     p.add_argument("--scenario", default="nominal", help="scenario name in scenarios/ or a TOML file (default nominal)")
@@ -457,8 +457,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from controller.build import ControllerBuildError
 
-    from .interrupt import INTERRUPT, Interrupted
-    from .master import ConfigError
+    from .engine.interrupt import INTERRUPT, Interrupted
+    from .engine.master import ConfigError
 
     try:
         args = make_parser().parse_args(argv)

@@ -38,7 +38,7 @@ class PlantModel:
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Model
 
-        from cosim.fmi2_ctypes import LogCapture, archive_problem
+        from .fmi2_ctypes import LogCapture, archive_problem
 
         self.fmu_path = Path(fmu)
         problem = archive_problem(self.fmu_path)

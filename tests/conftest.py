@@ -9,8 +9,8 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Model, FMU2Slave
 
-import cosim.fmu_library  # noqa: F401  (releases pythonfmu libraries in order at exit: clean pytest exit)
-from cosim.fmi2_ctypes import LogCapture
+import cosim.engine.fmu_library  # noqa: F401  (releases pythonfmu libraries in order at exit: clean pytest exit)
+from plant_fmu.fmi2_ctypes import LogCapture
 from plant_fmu.build import build
 
 
@@ -98,7 +98,7 @@ def plant_copy(plant_fmu, tmp_path_factory):
 @pytest.fixture(scope="session")
 def build_dir(plant_fmu, tmp_path_factory) -> Path:
     """A build directory holding all of the project's FMUs (the plant is the session's)."""
-    from cosim import catalog
+    from cosim.config import catalog
     from plant_fmu.build import MODEL_NAME, inputs_digest
 
     d = tmp_path_factory.mktemp("build")
@@ -137,7 +137,7 @@ def cli_env(build_dir, monkeypatch, tmp_path):
 @pytest.fixture(scope="session")
 def nominal_runs(build_dir, tmp_path_factory):
     """The nominal scenario with the LQR controller at 1 ms, once per scheme (shared by several tests)."""
-    from cosim.run import run_scenario
+    from cosim.jobs.run import run_scenario
 
     runs = {}
     for scheme in ("gauss-seidel", "jacobi"):

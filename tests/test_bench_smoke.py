@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from cosim.bench import measure
+from cosim.jobs.bench import measure
 
 
 def test_benchmark_measures_every_contender_on_the_lqr_system(build_dir):

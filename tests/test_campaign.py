@@ -13,9 +13,9 @@ import time
 
 import pytest
 
-from cosim.campaign import run_campaign
+from cosim.jobs.campaign import run_campaign
 from cosim.cli import main
-from cosim.master import ConfigError
+from cosim.engine.master import ConfigError
 
 SMALL = """
 per_run_seed = "plant.noise_seed"

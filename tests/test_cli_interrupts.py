@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.recording import FLUSH_SECONDS
+from cosim.engine.recording import FLUSH_SECONDS
 
 from .conftest import assert_no_fatal_output
 

@@ -11,8 +11,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cosim.cli import main
-from cosim.master import ConfigError
-from cosim.scenario import load_scenario
+from cosim.engine.master import ConfigError
+from cosim.config.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SYSTEM = ROOT / "scenarios" / "hfv-system.toml"

@@ -13,7 +13,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 from controller.contract import CONTRACT_INPUTS, CONTRACT_OUTPUTS
-from cosim.fmi2_ctypes import LogCapture
+from plant_fmu.fmi2_ctypes import LogCapture
 
 
 class Slave:

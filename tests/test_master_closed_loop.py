@@ -12,8 +12,8 @@ import pytest
 from fmpy.util import read_csv
 
 from controller.contract import CONTRACT_INPUTS, CONTRACT_OUTPUTS
-from cosim.run import run_scenario
-from cosim.scenario import load_scenario
+from cosim.jobs.run import run_scenario
+from cosim.config.scenario import load_scenario
 
 REQUIRED_METRICS = ("status", "V_err_min", "V_err_max", "h_err_min", "h_err_max", "iae_V", "iae_h", "rms_V",
                     "rms_h", "steps", "sim_time", "wall_time", "real_time_factor")
@@ -73,7 +73,7 @@ def test_system_file_states_the_controller_contract_of_the_code():
 
 def test_every_scenario_file_loads():
     root = Path(__file__).resolve().parent.parent / "scenarios"
-    from cosim.scenario import is_scenario
+    from cosim.config.scenario import is_scenario
 
     names = sorted(p.stem for p in root.glob("*.toml") if is_scenario(p))
     assert names == ["large-maneuver", "nominal", "small-step"]

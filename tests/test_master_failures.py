@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.master import Component, Master, System
-from cosim.recording import CsvStream
-from cosim.results import write_csv
-from cosim.run import run_scenario
+from cosim.engine.master import Component, Master, System
+from cosim.reporting.results import CsvStream
+from cosim.reporting.results import write_csv
+from cosim.jobs.run import run_scenario
 
 
 def plant_alone(plant_fmu, **parameters) -> Master:

@@ -7,8 +7,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from cosim.run import prepare
-from cosim.ssp import export_ssp
+from cosim.jobs.run import prepare
+from cosim.jobs.ssp import export_ssp
 
 SECONDS = 20.0
 COMPARED = ["plant.V", "plant.h", "plant.gamma", "plant.theta", "plant.Q", "plant.Phi", "plant.delta_e",
@@ -73,7 +73,7 @@ def test_libcosim_runs_the_exported_ssp_and_matches_our_jacobi_run(exported):
 def test_fmpy_simulate_ssp_runs_it_but_starts_from_zero_inputs(exported):
     from fmpy.ssp.simulation import simulate_ssp
 
-    from cosim.ssp import fmpy_parameter_set
+    from cosim.jobs.ssp import fmpy_parameter_set
 
     sc, master, ssp, ours = exported
     res = simulate_ssp(str(ssp), stop_time=2.0, step_size=sc.step, parameter_set=fmpy_parameter_set(master)[0])

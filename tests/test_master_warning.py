@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.master import Component, Master, System
+from cosim.engine.master import Component, Master, System
 from plant_fmu.build import fmi_headers_dir
 
 MD = """<?xml version="1.0" encoding="UTF-8"?>

@@ -83,7 +83,7 @@ def test_invalid_parameters_are_refused(name, value):
 
 @pytest.fixture(scope="module")
 def nbc_fmu(build_dir):
-    from cosim import catalog
+    from cosim.config import catalog
 
     return catalog.controller("nbc", build_dir)
 

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from cosim.fmi2_ctypes import CoSimulation, LastSuccessfulTime, LogCapture, ModelExchange, RawFmu2, Terminated, \
+from plant_fmu.fmi2_ctypes import CoSimulation, LastSuccessfulTime, LogCapture, ModelExchange, RawFmu2, Terminated, \
     binary_path
 from plant_fmu.variables import STATES
 

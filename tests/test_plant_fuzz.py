@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
 from fmpy.fmi2 import fmi2EventInfo
 
-from cosim.fmi2_ctypes import LogCapture, RawFmu2, binary_path
+from plant_fmu.fmi2_ctypes import LogCapture, RawFmu2, binary_path
 from plant_fmu.variables import STATES
 
 N_STATES = len(STATES)

@@ -29,7 +29,7 @@ def under_valgrind(build_dir, reference_fmu, tmp_path_factory):
     cwd = tmp_path_factory.mktemp("valgrind")
     shutil.copytree(root / "scenarios", cwd / "scenarios")
     env = dict(os.environ, HFV_COSIM_BUILD_DIR=str(build_dir), PYTHONPATH=str(root))
-    fmpy_alone = ("import cosim.fmu_library, fmpy\n"
+    fmpy_alone = ("import cosim.engine.fmu_library, fmpy\n"
                   f"r = fmpy.simulate_fmu({str(reference_fmu)!r}, stop_time=0.01, output_interval=0.001)\n"
                   "print(len(r))\n")
     commands = {

@@ -5,7 +5,7 @@ from __future__ import annotations
 import zipfile
 
 from controller.build import build_lqr
-from cosim.run import prepare
+from cosim.jobs.run import prepare
 
 
 def test_controllers_run_one_after_another_in_one_process(build_dir):

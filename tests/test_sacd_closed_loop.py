@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.metrics import run_metrics
-from cosim.run import prepare
+from cosim.reporting.metrics import run_metrics
+from cosim.jobs.run import prepare
 
 TABLE_I = {"V": (-1.0, 0.35), "h": (-2.0, 3.0)}
 # Measured at 1 ms, Gauss-Seidel, nominal (docs/reproduction.md); the bounds sit a few percent outside.

@@ -1,4 +1,5 @@
-"""Result files written atomically: a reader sees the old file or the whole new one, never a part."""
+"""Result files: written atomically (a reader sees the old file or the whole new one, never a part),
+or, for result.csv, streamed as the run goes and renamed at the end."""
 
 from __future__ import annotations
 
@@ -9,7 +10,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Iterator
 
-from .master import RunResult
+import numpy as np
+
+from ..engine.master import ConfigError, RunResult
 
 
 @contextmanager
@@ -29,10 +32,44 @@ def atomic_file(path: Path | str, mode: str = "w") -> Iterator[IO]:
         raise
 
 
+class CsvStream:
+    """result.csv written as the run goes: `PATH.part` while running, renamed to PATH by `finish`."""
+
+    def __init__(self, path: Path | str):
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.name + ".part")
+        self._f = None
+        self._fmt = ""
+
+    def begin(self, names: list[str]) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.part, "w")
+        self._f.write(",".join(["time", *names]) + "\n")
+        self._f.flush()
+        self._fmt = ",".join(["%.17g"] * (1 + len(names)))
+
+    def write(self, times: np.ndarray, values: np.ndarray) -> None:
+        fmt = self._fmt
+        rows = np.column_stack([times, values]).tolist()
+        self._f.write("".join([fmt % tuple(r) + "\n" for r in rows]))
+        self._f.flush()  # what is written survives a kill of this process
+
+    def finish(self) -> Path:
+        """Close the file and give it its final name."""
+        self.close()
+        os.replace(self.part, self.path)
+        return self.path
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+            os.fsync(self._f.fileno())
+            self._f.close()
+            self._f = None
+
+
 def write_csv(path: Path | str, result: RunResult) -> Path:
     """A finished result's series as result.csv (the format `CsvStream` writes as a run goes)."""
-    from .recording import CsvStream
-
     csv = CsvStream(path)
     try:
         csv.begin(result.names)
@@ -46,8 +83,6 @@ def write_csv(path: Path | str, result: RunResult) -> Path:
 
 def probe_outputs(paths: list[Path]) -> None:
     """Create the folders of every output file and check that each can be written, before anything runs."""
-    from .master import ConfigError
-
     for path in paths:
         path = Path(path)
         if path.is_dir():

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from .results import atomic_file
+from ..reporting.results import atomic_file
 
 
 @dataclass

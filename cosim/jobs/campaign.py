@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import catalog
-from .interrupt import INTERRUPT, Interrupt
+from ..config import catalog
+from ..engine.interrupt import INTERRUPT, Interrupt
 from .isolation import run_child
-from .master import ConfigError, Master
-from .results import atomic_file, probe_outputs, write_json
-from .scenario import load_scenario, to_system
-from .uncertainty import load_uncertainty
+from ..engine.master import ConfigError, Master
+from ..reporting.results import atomic_file, probe_outputs, write_json
+from ..config.scenario import load_scenario, to_system
+from ..config.uncertainty import load_uncertainty
 
 
 def campaign_key(scenario: str, controller: str, seed: int, stop_time: float | None, uncertainty_text: str,
@@ -66,7 +66,7 @@ def run_task(task: dict, *blobs: bytes) -> dict:
     paths = {sha: str(materialize(sha, blob)) for sha, blob in zip(task["fmu_shas"], blobs)}
     row = {"index": task["index"], "parameters": flat_parameters(task["overrides"]), "scheme": task["scheme"],
            "host": os.uname().nodename, "pid": os.getpid()}
-    child = run_child([sys.executable, "-m", "cosim.campaign_run"], input=json.dumps(dict(task, fmu_paths=paths)),
+    child = run_child([sys.executable, "-m", "cosim.jobs.campaign_run"], input=json.dumps(dict(task, fmu_paths=paths)),
                       timeout=task["timeout"])
     if child.returncode == 0 and child.stdout.strip():
         row.update(json.loads(child.stdout.strip().splitlines()[-1]))

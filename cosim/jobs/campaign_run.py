@@ -11,13 +11,13 @@ import math
 import os
 import sys
 
-from .interrupt import Interrupt
+from ..engine.interrupt import Interrupt
 
 
 def main() -> int:
-    from .master import Component, ConfigError, Master, System
-    from .metrics import MetricsStream
-    from .scenario import Command, Tracking
+    from ..engine.master import Component, ConfigError, Master, System
+    from ..reporting.metrics import MetricsStream
+    from ..config.scenario import Command, Tracking
 
     task = json.loads(sys.stdin.read())
     components = []

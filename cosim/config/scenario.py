@@ -15,12 +15,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from .figures import check_figures
-from .master import SCHEMES, Component, ConfigError, Contract, System
+from ..reporting.figures import check_figures
+from ..engine.master import SCHEMES, Component, ConfigError, Contract, System
 
 BUILTIN = "builtin:"
 DEFAULT_RECORD_EVERY = 10  # a scenario without record_every records every 10th communication point
-PROJECT_SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"  # the project's own files
+
+
+def _bundled(name: str) -> Path:
+    """A folder that ships with the tool: inside the installed package (a wheel maps the checkout's
+    scenarios/ and examples/ to cosim/scenarios and cosim/examples), or the checkout's own."""
+    installed = Path(__file__).resolve().parents[1] / name
+    return installed if installed.is_dir() else Path(__file__).resolve().parents[2] / name
+
+
+PROJECT_SCENARIOS = _bundled("scenarios")  # the bundled scenarios, system file and default uncertainty
+EXAMPLES = _bundled("examples")  # the PID controller example
 
 
 @dataclass

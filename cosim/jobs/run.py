@@ -7,14 +7,14 @@ import platform
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from . import catalog
-from .figures import check_recorded, write_figures
-from .interrupt import INTERRUPT, Interrupt, Interrupted
-from .master import SCHEMES, ConfigError, Master, RunResult
-from .metrics import MetricsStream
-from .recording import CsvStream
-from .results import probe_outputs, write_json
-from .scenario import Scenario, load_scenario, to_system
+from ..config import catalog
+from ..reporting.figures import check_recorded, write_figures
+from ..engine.interrupt import INTERRUPT, Interrupt, Interrupted
+from ..engine.master import SCHEMES, ConfigError, Master, RunResult
+from ..reporting.metrics import MetricsStream
+from ..reporting.results import CsvStream
+from ..reporting.results import probe_outputs, write_json
+from ..config.scenario import Scenario, load_scenario, to_system
 
 KEEP_ROWS = 1 << 17  # rows a run keeps in memory for its figures; every row still goes to result.csv
 

@@ -6,7 +6,7 @@ import signal
 import subprocess
 from dataclasses import dataclass
 
-from .interrupt import Interrupt
+from ..engine.interrupt import Interrupt
 
 
 @dataclass

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .master import SCHEMES, ConfigError
+from ..engine.master import SCHEMES, ConfigError
 
 KINDS = ("relative", "uniform", "normal", "choice")
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
-from .fmi2_ctypes import archive_problem
-from .master import Contract
+from plant_fmu.fmi2_ctypes import archive_problem
+from ..engine.master import Contract
 
 
 def violations(fmu: Path | str, contract: Contract) -> list[str]:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from plant_fmu.build import DEFAULT_OUT as DEFAULT_BUILD_DIR  # every FMU is built beside the plant
 
-from .master import ConfigError
+from ..engine.master import ConfigError
 
 CONTROLLERS = {
     "sacd": "SACD controller of Bu and Qi (2022), the printed laws (variant 'paper')",

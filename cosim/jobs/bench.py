@@ -45,7 +45,7 @@ def _floor(master, seconds: float, step: float) -> float:
 
 
 def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None = None) -> float:
-    from .recording import CsvStream
+    from ..reporting.results import CsvStream
 
     sinks = [CsvStream(csv_dir / "result.csv")] if csv_dir else []
     r = master.run(seconds, step, scheme, record_every=10, sinks=sinks)
@@ -86,7 +86,7 @@ def measure(scenario: str = "nominal", controller: str | None = None, seconds: f
     from .run import prepare
     from .ssp import export_ssp
 
-    from . import catalog
+    from ..config import catalog
 
     sc, master = prepare(scenario, controller=controller, build_dir=build_dir or catalog.DEFAULT_BUILD_DIR)
     step = sc.step

@@ -7,7 +7,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from .master import ConfigError, RunResult
+from ..engine.master import ConfigError, RunResult
 from .results import atomic_file
 
 FIGURE_KEYS = {"file", "title", "optional", "panels"}

@@ -23,7 +23,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .fmi2_ctypes import STATUS, LastSuccessfulTime, LogCapture, Terminated, archive_problem, binary_path
+from plant_fmu.fmi2_ctypes import STATUS, LastSuccessfulTime, LogCapture, Terminated, archive_problem, binary_path
 from .fmu_library import release_python_state, remove_unpacked, unload
 from .interrupt import Interrupt
 from .recording import BLOCK_ROWS, FLUSH_SECONDS, SeriesKeeper, Sink
@@ -186,7 +186,7 @@ class _Loaded:
     def close(self) -> None:
         """Terminate and free the instance, release the library, then remove the unpacked folder.
 
-        The order matters (cosim/fmu_library.py): a pythonfmu library's interpreter
+        The order matters (cosim/engine/fmu_library.py): a pythonfmu library's interpreter
         helper is released after its instance is freed and while the library is still
         ours, and the folder goes only once nothing of the library is mapped.
         """

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .master import RunResult
+from ..engine.master import RunResult
 
 
 class _Trapezoid:

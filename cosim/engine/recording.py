@@ -5,15 +5,12 @@ about once a second, partial ones) to its sinks, so memory stays bounded whateve
 the run length:
 - `SeriesKeeper` keeps the series in memory for figures and callers, thinned by
   halving once it holds `cap` rows (every row still reaches the other sinks);
-- `CsvStream` appends the rows to `result.csv.part` as they come and renames it
-  to `result.csv` at the end; a killed process leaves the `.part` file, readable,
-  with every row up to its last flush.
+- other sinks: `cosim.reporting.results.CsvStream` (result.csv as the run goes)
+  and `cosim.reporting.metrics.MetricsStream`.
 """
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -76,39 +73,3 @@ class SeriesKeeper:
             t = np.append(t, self._last[0])
             v = np.vstack([v, self._last[1]])
         return t, v
-
-
-class CsvStream:
-    """result.csv written as the run goes: `PATH.part` while running, renamed to PATH by `finish`."""
-
-    def __init__(self, path: Path | str):
-        self.path = Path(path)
-        self.part = self.path.with_name(self.path.name + ".part")
-        self._f = None
-        self._fmt = ""
-
-    def begin(self, names: list[str]) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.part, "w")
-        self._f.write(",".join(["time", *names]) + "\n")
-        self._f.flush()
-        self._fmt = ",".join(["%.17g"] * (1 + len(names)))
-
-    def write(self, times: np.ndarray, values: np.ndarray) -> None:
-        fmt = self._fmt
-        rows = np.column_stack([times, values]).tolist()
-        self._f.write("".join([fmt % tuple(r) + "\n" for r in rows]))
-        self._f.flush()  # what is written survives a kill of this process
-
-    def finish(self) -> Path:
-        """Close the file and give it its final name."""
-        self.close()
-        os.replace(self.part, self.path)
-        return self.path
-
-    def close(self) -> None:
-        if self._f is not None:
-            self._f.flush()
-            os.fsync(self._f.fileno())
-            self._f.close()
-            self._f = None

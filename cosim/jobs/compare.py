@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import catalog
-from .interrupt import INTERRUPT, Interrupt
+from ..config import catalog
+from ..engine.interrupt import INTERRUPT, Interrupt
 from .isolation import run_child
-from .master import ConfigError
-from .results import atomic_file, probe_outputs
-from .scenario import load_scenario
+from ..engine.master import ConfigError
+from ..reporting.results import atomic_file, probe_outputs
+from ..config.scenario import load_scenario
 
 COLUMNS = ("controller", "status", "reason", "{t}_err_min", "{t}_err_max", "iae_{t}", "rms_{t}",
            "{c}_rms_dev", "{c}_variation", "{c}_saturated_time", "us_per_step", "real_time_factor")
