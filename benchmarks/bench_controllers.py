@@ -57,8 +57,7 @@ def through_fmu(name: str) -> float:
     """setReal of the contract inputs, doStep, getReal of the commands, raw ctypes, preallocated."""
     sc, master = prepare("nominal", controller=name)
     f = master.fmus["controller"]
-    master._initialize([master.fmus[n] for n in master.order], 0.0, 1e9)
-    try:
+    with master.session(0.0, 1e9):
         in_vr = np.array([f.vars[n].valueReference for n in CONTRACT_INPUTS], dtype=np.uint32)
         in_val = np.array([SAMPLE[n] for n in CONTRACT_INPUTS])
         out_vr = np.array([f.vars[n].valueReference for n in CONTRACT_OUTPUTS], dtype=np.uint32)
@@ -74,9 +73,6 @@ def through_fmu(name: str) -> float:
             state["t"] += 1e-3
 
         return best(one, 10000)
-    finally:
-        for g in master.fmus.values():
-            g.close()
 
 
 def in_master(name: str, seconds: float, repeat: int = 3) -> float:

@@ -137,6 +137,23 @@ def binary_path(unzip_dir: Path | str, model_identifier: str) -> Path:
     return Path(unzip_dir) / "binaries" / "linux64" / f"{model_identifier}.so"
 
 
+def bind(lib: ctypes.CDLL, names: tuple[str, ...], addresses: bool = False) -> dict[str, ctypes._CFuncPtr]:
+    """Typed FMI 2.0 functions of a loaded library, by name.
+
+    addresses=True: every array argument is declared void* so that callers may pass the
+    integer address of a preallocated buffer (the master's hot loop does, to skip ctypes'
+    conversions).
+    """
+    out = {}
+    for name in names:
+        restype, argtypes = _SIGNATURES[name]
+        fn = getattr(lib, name)
+        fn.restype = restype
+        fn.argtypes = [c_void_p if addresses and hasattr(t, "contents") else t for t in argtypes]
+        out[name] = fn
+    return out
+
+
 class RawFmu2:
     """The shared library of an FMI 2.0 FMU with typed ctypes functions (`lib.fmi2DoStep(...)`)."""
 

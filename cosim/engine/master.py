@@ -16,14 +16,16 @@ from __future__ import annotations
 import ctypes
 import math
 import time
-from ctypes import c_double, c_int, c_size_t, c_void_p
+from contextlib import contextmanager
+from ctypes import c_double, c_int
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
-from plant_fmu.fmi2_ctypes import STATUS, LastSuccessfulTime, LogCapture, Terminated, archive_problem, binary_path
+from plant_fmu.fmi2_ctypes import (STATUS, LastSuccessfulTime, LogCapture, Terminated, archive_problem,
+                                   binary_path, bind)
 from .fmu_library import release_python_state, remove_unpacked, unload
 from .interrupt import Interrupt
 from .recording import BLOCK_ROWS, FLUSH_SECONDS, SeriesKeeper, Sink
@@ -167,17 +169,10 @@ class _Loaded:
             self.slave.setDebugLogging(True, status_categories)
         self.slave.setupExperiment(startTime=start, stopTime=stop)
         self.handle = self.slave.component
-        lib = self.lib
-        self.get_real = lib.fmi2GetReal
-        self.set_real = lib.fmi2SetReal
-        self.do_step = lib.fmi2DoStep
-        for fn in (self.get_real, self.set_real):
-            fn.argtypes, fn.restype = [c_void_p, c_void_p, c_size_t, c_void_p], c_int
-        self.do_step.argtypes, self.do_step.restype = [c_void_p, c_double, c_double, c_int], c_int
-        self.get_real_status = lib.fmi2GetRealStatus
-        self.get_real_status.argtypes, self.get_real_status.restype = [c_void_p, c_int, ctypes.POINTER(c_double)], c_int
-        self.get_bool_status = lib.fmi2GetBooleanStatus
-        self.get_bool_status.argtypes, self.get_bool_status.restype = [c_void_p, c_int, ctypes.POINTER(c_int)], c_int
+        fns = bind(self.lib, ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep", "fmi2GetRealStatus",
+                              "fmi2GetBooleanStatus"), addresses=True)
+        self.get_real, self.set_real, self.do_step = fns["fmi2GetReal"], fns["fmi2SetReal"], fns["fmi2DoStep"]
+        self.get_real_status, self.get_bool_status = fns["fmi2GetRealStatus"], fns["fmi2GetBooleanStatus"]
 
     def message(self) -> str:
         """The FMU's last logged warning or failure, or ''."""
@@ -341,17 +336,13 @@ class Master:
             last_step = step
         intr = interrupt or Interrupt()
         wall0 = time.perf_counter()
-        fmus = [self.fmus[n] for n in self.order]
         keeper = SeriesKeeper(keep_rows)
         sinks = [keeper, *sinks]
-        try:
-            self._initialize(fmus, start_time, stop_time, intr)
-            plan, rec_plan, n_cols = self._plan(fmus)
-            names = [f"{c}.{v}" for c, v in self.record]
+        with self.session(start_time, stop_time, intr) as plan:
             for sink in sinks:
-                sink.begin(names)
-            block = _Block(BLOCK_ROWS, n_cols, sinks)
-            self._record(rec_plan, block, start_time)
+                sink.begin(plan.names)
+            block = _Block(BLOCK_ROWS, plan.width, sinks)
+            _record(plan.probes, block, start_time)
             status, reason, done = "ok", "", 0
             chunk = max(1, min(n_steps // 100, 5000))
             loop0 = time.perf_counter()
@@ -360,15 +351,15 @@ class Master:
                 while k < n_steps:
                     k_end = min(n_steps, k + chunk)
                     failure, done = self._steps(plan, scheme, k, k_end, start_time, step, n_steps, last_step,
-                                                rec_plan, record_every, block, intr)
+                                                record_every, block, intr)
                     if failure:
                         status, reason = failure
                         if status == "interrupted" and done % record_every:
                             # Stopped between two steps: every FMU is at this point, so it is recorded too.
-                            self._record(rec_plan, block, start_time + done * step)
+                            _record(plan.probes, block, start_time + done * step)
                         break
                     if done == n_steps and done % record_every:
-                        self._record(rec_plan, block, stop_time)
+                        _record(plan.probes, block, stop_time)
                     block.flush_if_due()
                     k = k_end
                     if progress:
@@ -378,15 +369,29 @@ class Master:
             loop_time = time.perf_counter() - loop0
             block.flush()
             end_time = stop_time if done == n_steps and status == "ok" else start_time + done * step
+        times, values = keeper.series()
+        return RunResult(names=plan.names, time=times, values=values, status=status, reason=reason, steps=done,
+                         start_time=start_time, end_time=end_time, stop_time=stop_time, step=step,
+                         scheme=scheme, wall_time=time.perf_counter() - wall0, loop_time=loop_time, log=plan.log,
+                         recorded=keeper.seen, kept_every=keeper.stride)
+
+    @contextmanager
+    def session(self, start_time: float, stop_time: float, interrupt: Interrupt | None = None) -> Iterator["Plan"]:
+        """Every FMU instantiated and initialized, and the plan of one macro step; everything freed on exit.
+
+        `run` steps through it; a benchmark may unroll the plan's calls itself.
+        """
+        fmus = [self.fmus[n] for n in self.order]
+        plan = None
+        try:
+            self._initialize(fmus, start_time, stop_time, interrupt)
+            plan = self._plan(fmus)
+            yield plan
         finally:
-            log = [f"{f.name}: {r}" for f in fmus for r in f.log.records if r.status >= 1]
+            if plan is not None:
+                plan.log[:] = [f"{f.name}: {r}" for f in fmus for r in f.log.records if r.status >= 1]
             for f in fmus:
                 f.close()
-        times, values = keeper.series()
-        return RunResult(names=names, time=times, values=values, status=status, reason=reason, steps=done,
-                         start_time=start_time, end_time=end_time, stop_time=stop_time, step=step,
-                         scheme=scheme, wall_time=time.perf_counter() - wall0, loop_time=loop_time, log=log,
-                         recorded=keeper.seen, kept_every=keeper.stride)
 
     def _initialize(self, fmus: list[_Loaded], start: float, stop: float, intr: Interrupt | None = None) -> None:
         from fmpy.fmi1 import FMICallException
@@ -424,90 +429,76 @@ class Master:
             value = call(s, f"getReal of {sv}", s.slave.getReal, [s.vars[sv].valueReference])
             call(d, f"{dv} = {value[0]!r}", d.slave.setReal, [d.vars[dv].valueReference], value)
 
-    def _plan(self, fmus: list[_Loaded]):
-        """Preallocated buffers and the list of raw calls that one macro step makes."""
-        self._keep = []  # buffers whose addresses the plan holds
+    def _plan(self, fmus: list[_Loaded]) -> "Plan":
+        """Preallocated buffers and the raw calls that one macro step makes."""
+        keep = []  # buffers whose addresses the plan holds
 
-        def buf(values, dtype):
+        def buf(values, dtype) -> int:
             a = np.ascontiguousarray(values, dtype=dtype)
-            self._keep.append(a)
-            return a
+            keep.append(a)
+            return a.ctypes.data
 
-        plan = []
+        stages = []
         for f in fmus:
             inputs = [c for c in self.connections if c[2] == f.name]
             inputs.sort(key=lambda c: c[0])  # group by source: one getReal per source FMU
-            in_vr = buf([f.vars[c[3]].valueReference for c in inputs], np.uint32)
-            in_val = buf(np.zeros(len(inputs)), np.float64)
-            groups = []
+            in_vrs = buf([f.vars[c[3]].valueReference for c in inputs], np.uint32)
+            in_values = buf(np.zeros(len(inputs)), np.float64)
+            exchanges = []
             i = 0
             while i < len(inputs):
                 j = i
                 while j < len(inputs) and inputs[j][0] == inputs[i][0]:
                     j += 1
                 src = self.fmus[inputs[i][0]]
-                src_vr = buf([src.vars[c[1]].valueReference for c in inputs[i:j]], np.uint32)
-                groups.append((src, src.get_real, src.handle, src_vr.ctypes.data, j - i,
-                               in_val.ctypes.data + 8 * i))
+                exchanges.append(Exchange(src, src.get_real, src.handle,
+                                          buf([src.vars[c[1]].valueReference for c in inputs[i:j]], np.uint32),
+                                          j - i, in_values + 8 * i))
                 i = j
-            plan.append((f, groups, f.set_real, f.do_step, f.handle, in_vr.ctypes.data, len(inputs),
-                         in_val.ctypes.data))
-        rec_plan = []
+            stages.append(Stage(f, exchanges, f.set_real, f.do_step, f.handle, in_vrs, len(inputs), in_values))
+        probes = []
         col = 0
         for f in fmus:
             vrs = [f.vars[v].valueReference for c, v in self.record if c == f.name]
             if vrs:
-                rec_plan.append((f, buf(vrs, np.uint32).ctypes.data, len(vrs), col))
+                probes.append(Probe(f, f.get_real, f.handle, buf(vrs, np.uint32), len(vrs), col))
                 col += len(vrs)
         # Columns come out grouped by FMU in the order of `fmus`; put the names in that order too.
         by_fmu = {f.name: [rv for rv in self.record if rv[0] == f.name] for f in fmus}
         self.record = [rv for f in fmus for rv in by_fmu[f.name]]
-        return plan, rec_plan, col
+        return Plan(stages, probes, col, [f"{c}.{v}" for c, v in self.record], keep)
 
-    @staticmethod
-    def _record(rec_plan, block: "_Block", t: float) -> None:
-        row = block.row
-        base = block.address + 8 * row * block.width
-        for f, vr_addr, n, col in rec_plan:
-            s = f.get_real(f.handle, vr_addr, n, base + 8 * col)
-            if s > 1:
-                block.values[row, col:col + n] = math.nan
-        block.times[row] = t
-        block.row = row + 1
-        if block.row == block.size:
-            block.flush()
-
-    def _steps(self, plan, scheme, k0, k1, t0, h, n_steps, last_step, rec_plan, every, block, intr):
+    def _steps(self, plan: "Plan", scheme, k0, k1, t0, h, n_steps, last_step, every, block, intr):
         """Macro steps k0..k1-1; returns (None, k1), or ((status, reason), k) for the step k that failed or
         at which an interrupt was requested."""
         jacobi = scheme == "jacobi"
-        record = self._record
+        stages, probes = plan.stages, plan.probes
         for k in range(k0, k1):
             if intr.requested:
                 return ("interrupted", "interrupted by the user (Ctrl-C)"), k
             t = t0 + k * h
             dt = h if k < n_steps - 1 else last_step
             if jacobi:
-                for f, groups, set_real, do_step, handle, in_vr, n_in, in_val in plan:
-                    for src, get_real, src_h, vr, n, dst in groups:
-                        s = get_real(src_h, vr, n, dst)
+                for st in stages:
+                    for ex in st.exchanges:
+                        s = ex.get_real(ex.handle, ex.vrs, ex.n, ex.dest)
                         if s > 1:
-                            return self._failure(src, s, "fmi2GetReal", t), k
-            for f, groups, set_real, do_step, handle, in_vr, n_in, in_val in plan:
+                            return self._failure(ex.source, s, "fmi2GetReal", t), k
+            for st in stages:
                 if not jacobi:
-                    for src, get_real, src_h, vr, n, dst in groups:
-                        s = get_real(src_h, vr, n, dst)
+                    for ex in st.exchanges:
+                        s = ex.get_real(ex.handle, ex.vrs, ex.n, ex.dest)
                         if s > 1:
-                            return self._failure(src, s, "fmi2GetReal", t), k
-                if n_in:
-                    s = set_real(handle, in_vr, n_in, in_val)
+                            return self._failure(ex.source, s, "fmi2GetReal", t), k
+                if st.n_in:
+                    s = st.set_real(st.handle, st.in_vrs, st.n_in, st.in_values)
                     if s > 1:
-                        return self._failure(f, s, "fmi2SetReal", t), k
-                s = do_step(handle, t, dt, 1)
+                        return self._failure(st.fmu, s, "fmi2SetReal", t), k
+                s = st.do_step(st.handle, t, dt, 1)
                 if s > 1:  # a Warning is in the FMU's log; the run goes on
-                    return self._failure(f, s, "fmi2DoStep", t), k
+                    return self._failure(st.fmu, s, "fmi2DoStep", t), k
             if (k + 1) % every == 0:
-                record(rec_plan, block, t + dt)
+                _record(probes, block, t + dt)
         return None, k1
 
     def _failure(self, f: _Loaded, status: int, call: str, t: float) -> tuple[str, str]:
@@ -524,6 +515,69 @@ class Master:
             return "discard", (f"{f.name} discarded the step from t={t:.6g}: {message}"
                                + (f" ({detail})" if detail else ""))
         return "error", f"{f.name}: {call} at t={t:.6g} returned {name}: {message}"
+
+
+@dataclass(slots=True)
+class Exchange:
+    """One fmi2GetReal of a macro step: outputs of `source` straight into a destination's input buffer."""
+
+    source: _Loaded
+    get_real: Callable
+    handle: int
+    vrs: int  # address of the source's value references
+    n: int
+    dest: int  # address in the destination's input values
+
+
+@dataclass(slots=True)
+class Stage:
+    """One FMU's part of a macro step: its exchanges, then fmi2SetReal of its inputs, then fmi2DoStep."""
+
+    fmu: _Loaded
+    exchanges: list[Exchange]
+    set_real: Callable
+    do_step: Callable
+    handle: int
+    in_vrs: int  # address of the input value references
+    n_in: int
+    in_values: int  # address of the input values
+
+
+@dataclass(slots=True)
+class Probe:
+    """One fmi2GetReal that records an FMU's recorded variables into columns col .. col+n-1."""
+
+    fmu: _Loaded
+    get_real: Callable
+    handle: int
+    vrs: int
+    n: int
+    col: int
+
+
+@dataclass
+class Plan:
+    """The calls of one macro step and of one record, with the buffers their addresses point into."""
+
+    stages: list[Stage]
+    probes: list[Probe]
+    width: int  # recorded columns
+    names: list[str]  # 'fmu.var' of each column
+    buffers: list  # keeps the buffers alive
+    log: list[str] = field(default_factory=list)  # the FMUs' warnings and failures, once the session ends
+
+
+def _record(probes: list[Probe], block: "_Block", t: float) -> None:
+    """One row: every probe's values at time t into the block (NaN where an FMU refused)."""
+    row = block.row
+    base = block.address + 8 * row * block.width
+    for p in probes:
+        if p.get_real(p.handle, p.vrs, p.n, base + 8 * p.col) > 1:
+            block.values[row, p.col:p.col + p.n] = math.nan
+    block.times[row] = t
+    block.row = row + 1
+    if block.row == block.size:
+        block.flush()
 
 
 class _Block:

@@ -20,28 +20,22 @@ from pathlib import Path
 
 def _floor(master, seconds: float, step: float) -> float:
     """µs per step of the unrolled FMI calls of the Gauss-Seidel plan."""
-    fmus = [master.fmus[n] for n in master.order]
-    master._initialize(fmus, 0.0, seconds)
-    try:
-        plan, _, _ = master._plan(fmus)
+    with master.session(0.0, seconds) as plan:
         env, body = {}, []
-        for i, (f, groups, set_real, do_step, handle, in_vr, n_in, in_val) in enumerate(plan):
-            for j, (src, get_real, src_h, vr, n, dst) in enumerate(groups):
-                env[f"g{i}_{j}"] = get_real
-                body.append(f"    g{i}_{j}({src_h}, {vr}, {n}, {dst})")
-            env[f"s{i}"], env[f"d{i}"] = set_real, do_step
-            if n_in:
-                body.append(f"    s{i}({handle}, {in_vr}, {n_in}, {in_val})")
-            body.append(f"    d{i}({handle}, k * h, h, 1)")
+        for i, st in enumerate(plan.stages):
+            for j, ex in enumerate(st.exchanges):
+                env[f"g{i}_{j}"] = ex.get_real
+                body.append(f"    g{i}_{j}({ex.handle}, {ex.vrs}, {ex.n}, {ex.dest})")
+            env[f"s{i}"], env[f"d{i}"] = st.set_real, st.do_step
+            if st.n_in:
+                body.append(f"    s{i}({st.handle}, {st.in_vrs}, {st.n_in}, {st.in_values})")
+            body.append(f"    d{i}({st.handle}, k * h, h, 1)")
         source = "def loop(n, h):\n  for k in range(n):\n" + "\n".join("  " + line for line in body) + "\n"
         exec(source, env)
         n = int(round(seconds / step))
         t0 = time.perf_counter()
         env["loop"](n, step)
         return 1e6 * (time.perf_counter() - t0) / n
-    finally:
-        for f in fmus:
-            f.close()
 
 
 def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None = None) -> float:
