@@ -287,11 +287,15 @@ def cmd_gate(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from .jobs.campaign import run_campaign
+    from .jobs.campaign import run_campaign, tls_security
     from .engine.interrupt import INTERRUPT
     from .reporting.progress import ProgressBar
 
     out = Path(args.out or f"results/campaign-{Path(args.scenario).stem}-{Path(args.controller).stem}")
+    tls = [args.tls_ca_file, args.tls_cert, args.tls_key]
+    if any(tls) and not all(tls):
+        raise CliError("TLS needs all of --tls-ca-file, --tls-cert and --tls-key")
+    security = tls_security(*tls) if all(tls) else None
     if args.dry_run:
         plan = run_campaign(args.scenario, args.controller, args.samples, args.uncertainty, out, seed=args.seed,
                             workers=args.workers, scheduler=args.scheduler, timeout=args.timeout,
@@ -306,7 +310,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     try:
         summary = run_campaign(args.scenario, args.controller, args.samples, args.uncertainty, out, seed=args.seed,
                                workers=args.workers, scheduler=args.scheduler, timeout=args.timeout,
-                               stop_time=args.stop_time, build_dir=args.build_dir, progress=bar)
+                               stop_time=args.stop_time, build_dir=args.build_dir, progress=bar,
+                               security=security)
     finally:
         bar.close()
     print((out / "summary.md").read_text())
@@ -407,7 +412,11 @@ def make_parser() -> argparse.ArgumentParser:
                    help="uncertainty file (default scenarios/uncertainty-default.toml)")
     group = p.add_mutually_exclusive_group()
     group.add_argument("--workers", type=POSITIVE_INT, default=2, help="local Dask worker processes (default 2)")
-    group.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    group.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tls://host:8786")
+    p.add_argument("--tls-ca-file", help="TLS: the CA certificate the scheduler's and workers' certificates are "
+                   "signed with (docs/robustness.md)")
+    p.add_argument("--tls-cert", help="TLS: this client's certificate")
+    p.add_argument("--tls-key", help="TLS: this client's private key")
     p.add_argument("--timeout", type=POSITIVE, default=600.0, help="seconds after which a run counts as hung")
     p.add_argument("--stop-time", type=POSITIVE, help="end time of every run (default: the scenario's)")
     p.add_argument("--dry-run", action="store_true",

@@ -19,6 +19,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from ..engine.master import ConfigError, Master
 from ..reporting.results import atomic_file, probe_outputs, write_json
 from ..config.scenario import load_scenario, to_system
 from ..config.uncertainty import load_uncertainty
+
+if TYPE_CHECKING:
+    from distributed.security import Security
 
 
 def campaign_key(scenario: str, controller: str, seed: int, stop_time: float | None, uncertainty_text: str,
@@ -96,14 +100,35 @@ def _append(path: Path, row: dict) -> None:
         os.fsync(f.fileno())
 
 
-def _client(workers: int, scheduler: str | None):
-    from dask.distributed import Client, LocalCluster
+def tls_security(ca_file: str, cert_file: str, key_file: str) -> Security:
+    """Dask TLS settings from PEM files: the cluster's CA, and this machine's certificate and key.
+
+    Encryption is required, so nothing goes over plain tcp://. The certificate and key serve every
+    role this process takes (client, and the scheduler and workers of a local cluster).
+    """
+    for what, path in (("CA file", ca_file), ("certificate", cert_file), ("key", key_file)):
+        if not Path(path).is_file():
+            raise ConfigError(f"TLS {what} not found: {path}")
+    from distributed.security import Security  # heavy: imported on use
+
+    return Security(require_encryption=True, tls_ca_file=str(ca_file),
+                    **{f"tls_{role}_{kind}": str(path) for role in ("client", "scheduler", "worker")
+                       for kind, path in (("cert", cert_file), ("key", key_file))})
+
+
+def _client(workers: int, scheduler: str | None, security: Security | None = None):
+    """A Dask client of the given scheduler, or of a new local cluster (then returned too, to close)."""
+    from dask.distributed import Client, LocalCluster  # heavy: imported on use
 
     if scheduler:
-        return Client(scheduler, timeout="20s"), None
+        try:
+            return Client(scheduler, timeout="20s", security=security), None
+        except Exception as exc:  # refused, TLS handshake failed, timed out, plain tcp:// with TLS required
+            reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise ConfigError(f"cannot connect to the Dask scheduler at {scheduler}: {reason}") from None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=40)
-    return Client(cluster), cluster
+                           silence_logs=40, security=security)
+    return Client(cluster, security=security), cluster
 
 
 def success(row: dict, bounds: dict[str, tuple[float, float]]) -> bool:
@@ -120,7 +145,7 @@ def success(row: dict, bounds: dict[str, tuple[float, float]]) -> bool:
 def _collect(client, tasks, blobs, shas, key, samples, finished, ok_count, bounds, runs_file, done, progress,
              interrupt: Interrupt) -> None:
     """Submit the tasks and append every row as it comes back, until all are in or Ctrl-C."""
-    from dask.distributed import as_completed
+    from dask.distributed import as_completed  # heavy: imported on use
 
     blob_futures = [client.scatter(blobs[s], broadcast=True, hash=False) for s in shas]
     futures = {client.submit(run_task, t, *blob_futures, key=f"hfv-run-{key}-{t['index']}", pure=False,
@@ -169,8 +194,12 @@ def _plan(unc, expanded, seed: int, samples: int, scheme: str) -> dict:
 def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str, out_dir: Path | str,
                  seed: int = 0, workers: int = 2, scheduler: str | None = None, timeout: float = 600.0,
                  stop_time: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
-                 progress=None, interrupt: Interrupt = INTERRUPT, dry_run: bool = False) -> dict:
+                 progress=None, interrupt: Interrupt = INTERRUPT, dry_run: bool = False,
+                 security: Security | None = None) -> dict:
     """Run (or resume) the campaign into out_dir and return its summary.
+
+    security: a `distributed.security.Security` (see `tls_security`) for a tls:// scheduler
+    or, with no scheduler, for a local cluster over TLS.
 
     dry_run: check everything and draw the parameter sets, run nothing, write nothing;
     returns the ranges drawn.
@@ -180,6 +209,9 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
     """
     if not (isinstance(samples, int) and samples >= 1):
         raise ConfigError(f"the number of samples must be a positive integer, got {samples}")
+    if scheduler and scheduler.startswith("tls://") and security is None:
+        raise ConfigError("a tls:// scheduler needs a CA file, a certificate and a key "
+                          "(--tls-ca-file, --tls-cert, --tls-key)")
     if scheduler is None and not (isinstance(workers, int) and workers >= 1):
         raise ConfigError(f"the number of workers must be a positive integer, got {workers}")
     if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
@@ -235,7 +267,7 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
     ok_count = sum(success(r, sc.bounds) for r in done.values())
     t_start = time.perf_counter()
     if tasks:
-        client, cluster = _client(workers, scheduler)
+        client, cluster = _client(workers, scheduler, security)
         try:
             _collect(client, tasks, blobs, shas, key, samples, len(done), ok_count, sc.bounds, runs_file, done,
                      progress, interrupt)
