@@ -14,9 +14,9 @@ import numpy as np
 
 from controller.contract import CONTRACT_INPUTS, CONTRACT_OUTPUTS
 from controller.lqr import LqrLaw
-from controller.nbc import NbcController
+from controller.nbc import NbcLaw
 from controller.nbc_params import NbcParameters
-from controller.sacd import SacdController
+from controller.sacd import SacdLaw
 from controller.sacd_params import SacdParameters
 from cosim.jobs.run import prepare
 
@@ -47,9 +47,9 @@ def law_alone(name: str) -> float:
         return best(lambda: law.step(1e-3, s["V"], s["h"], s["gamma"], s["theta"], s["Q"], s["V_ref"], s["h_ref"],
                                      s["h_ref_dot"]), 20000)
     if name == "nbc":
-        law = NbcController(NbcParameters())
+        law = NbcLaw(NbcParameters())
     else:
-        law = SacdController(SacdParameters(variant="improved" if name == "sacd-improved" else "paper"))
+        law = SacdLaw(SacdParameters(variant="improved" if name == "sacd-improved" else "paper"))
     return best(lambda: law.step(1e-3, *args), 20000)
 
 

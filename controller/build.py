@@ -18,9 +18,11 @@ from pathlib import Path
 HERE = Path(__file__).parent
 FMU_SCRIPTS = HERE / "fmus"
 LAW_MODULES = ("__init__.py", "contract.py", "reference.py", "lqr.py", "fuzzy.py", "critic.py",
-               "sacd_params.py", "sacd_velocity.py", "sacd_altitude.py", "sacd.py", "fmu_support.py",
+               "backstepping_params.py", "sacd_params.py", "sacd_velocity.py", "sacd_altitude.py", "sacd.py",
                "rbf.py", "nbc_params.py", "nbc.py")
+WRAPPER_SUPPORT = "fmu_support.py"  # in fmus/, beside the wrappers; bundled into the laws package
 IMPORT_LINE = "from controller import "
+SUPPORT_IMPORT = "from controller.fmus import "
 
 
 class ControllerBuildError(RuntimeError):
@@ -82,12 +84,14 @@ def _build_here(script_name: str, out: Path, extra_files: dict[str, str] | None 
         pkg.mkdir()
         for m in LAW_MODULES:
             shutil.copy2(HERE / m, pkg / m)
+        shutil.copy2(FMU_SCRIPTS / WRAPPER_SUPPORT, pkg / WRAPPER_SUPPORT)
         source = (FMU_SCRIPTS / script_name).read_text()
         if IMPORT_LINE not in source:
             raise ControllerBuildError(f"{script_name}: no '{IMPORT_LINE}...' line to bind the laws")
         script = stage / "script" / script_name
         script.parent.mkdir()
-        script.write_text(source.replace(IMPORT_LINE, _forget_stale(package) + f"from {package} import "))
+        source = source.replace(SUPPORT_IMPORT, f"from {package} import ")
+        script.write_text(source.replace(IMPORT_LINE, _forget_stale(package) + f"from {package} import ", 1))
         files = [pkg]
         for name, text in (extra_files or {}).items():
             (stage / name).write_text(text)
@@ -169,22 +173,16 @@ def build_sacd(out_dir: Path | str, plant_fmu: Path | str) -> Path:
                              out_dir, plant_fmu)
 
 
-if __name__ == "__main__":  # python -m controller.build SCRIPT OUT EXTRA_JSON: what _build runs
-    try:
-        _build_here(sys.argv[1], Path(sys.argv[2]), json.loads(Path(sys.argv[3]).read_text()))
-    except ControllerBuildError as exc:
-        sys.exit(str(exc))
-
-
 def nbc_defaults(plant_fmu: Path | str) -> dict:
     """The NBC parameters taken from the plant at build time: the trim inputs and the actuator limits."""
     from fmpy import read_model_description
 
-    from .nbc_params import NOT_USED
+    from .nbc_params import nbc_parameter_fields
 
     start = {v.name: float(v.start) for v in read_model_description(str(plant_fmu)).modelVariables
              if v.start is not None}
-    defaults = {k: v for k, v in sacd_defaults(plant_fmu).items() if k not in NOT_USED}
+    own = {name for name, *_ in nbc_parameter_fields()}
+    defaults = {k: v for k, v in sacd_defaults(plant_fmu).items() if k in own}
     defaults.update({k: start[k] for k in ("Phi_min", "Phi_max", "delta_e_min", "delta_e_max")})
     return defaults
 
@@ -193,3 +191,10 @@ def build_nbc(out_dir: Path | str, plant_fmu: Path | str) -> Path:
     """NbcController.fmu in out_dir, its trim inputs and actuator limits from plant_fmu."""
     return _build_from_plant("NbcController.fmu", "hfv_nbc_fmu.py", "nbc_defaults.json", nbc_defaults,
                              out_dir, plant_fmu)
+
+
+if __name__ == "__main__":  # python -m controller.build SCRIPT OUT EXTRA_JSON: what _build runs
+    try:
+        _build_here(sys.argv[1], Path(sys.argv[2]), json.loads(Path(sys.argv[3]).read_text()))
+    except ControllerBuildError as exc:
+        sys.exit(str(exc))

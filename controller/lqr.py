@@ -27,6 +27,19 @@ def gain_name(command: str, state: str) -> str:
     return f"K_{command}_{state}"
 
 
+TRIM_PARAMETERS = (("Phi_trim", "trim fuel equivalence ratio"),
+                   ("delta_e_trim", "trim elevator deflection [rad]"),
+                   ("theta_trim", "trim pitch angle = angle of attack [rad]"))
+LAW_INPUTS = ("V", "h", "gamma", "theta", "Q", "V_ref", "h_ref", "h_ref_dot")
+
+
+def parameter_fields() -> list[tuple]:
+    """(name, type, default, description) of every LQR parameter: the trim inputs, then the gains."""
+    rows = [(name, float, 0.0, what) for name, what in TRIM_PARAMETERS]
+    rows += [(gain_name(c, s), float, 0.0, f"gain from the {s} error to {c}") for c in COMMANDS for s in ERROR_STATES]
+    return rows
+
+
 def care(a, b, q, r):
     """Stabilizing solution P of A'P + PA - PBR^-1B'P + Q = 0 (Hamiltonian eigenvectors)."""
     import numpy as np
@@ -94,6 +107,12 @@ class LqrLaw:
         self._k = [[self.gains[gain_name(c, s)] for s in ERROR_STATES] for c in COMMANDS]
         self.int_V = 0.0
         self.int_h = 0.0
+
+    @classmethod
+    def from_parameters(cls, values: dict[str, float]) -> "LqrLaw":
+        """The law from the values of `parameter_fields()`."""
+        gains = {gain_name(c, s): values[gain_name(c, s)] for c in COMMANDS for s in ERROR_STATES}
+        return cls(gains, values["Phi_trim"], values["delta_e_trim"], values["theta_trim"])
 
     def commands(self, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot) -> tuple[float, float]:
         """The commands (Phi, delta_e) for the measurement and reference at one sample."""

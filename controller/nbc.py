@@ -30,7 +30,7 @@ from .sacd_velocity import leaky
 SCALARS = ("int_V", "int_h", "int_g", "int_th", "int_Q", "theta_d", "Q_d", "gamma_f", "xi_V", "xi_Q")
 
 
-class NbcController:
+class NbcLaw:
     """Both subsystems from a validated NbcParameters; `step` returns (Phi, delta_e)."""
 
     def __init__(self, params: NbcParameters):

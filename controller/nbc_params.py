@@ -1,25 +1,22 @@
-"""Every parameter of the NBC baseline (nbc-baseline.md), with its default and why: the one list.
+"""Every parameter of the NBC baseline (docs/nbc.md), with its default and why: the one list.
 
-The back-stepping gains, filters, control direction, rule grid and start-up are SACD's
-(the comparison differs only in the approximator, the optimal part and the saturation
-compensation), so they are inherited from SacdParameters with the same defaults.
+The back-stepping gains, filters, control direction, rule grid and start-up are the ones
+SACD has (the comparison differs only in the approximator, the optimal part and the
+saturation compensation): both inherit them from `BacksteppingParameters`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
-from .sacd_params import SacdParameters, p
-
-# SACD parameters that NBC has no use for: the critics, the fuzzy adaptive parameters, the variants.
-NOT_USED = ("variant", "lV", "leak_V", "qV", "rV", "KV", "alphaV", "AV0", "phiV0", "lg", "leak_g", "lQ", "leak_Q",
-            "KZ1", "KZ2", "KZ3", "qh1", "qh2", "qh3", "rh1", "rh2", "rh3", "alphaZ", "AZ1_0", "AZ2_0", "AZ3_0",
-            "b_V", "b_g", "b_Q")
+from .backstepping_params import BacksteppingParameters, field_rows, p
 
 
 @dataclass
-class NbcParameters(SacdParameters):
+class NbcParameters(BacksteppingParameters):
+    label = "NBC"
+
     gamma_V: float = p(0.05, "adaptation gain Gamma of the velocity network W_V' = Gamma (S e - sigma W)",
                        positive=True)
     gamma_g: float = p(0.005, "adaptation gain Gamma of the flight-path network (0.05 lets the h~ oscillation "
@@ -49,6 +46,4 @@ class NbcParameters(SacdParameters):
 
 def nbc_parameter_fields():
     """(name, type, default, description) of every NBC parameter, in declaration order."""
-    from .sacd_params import _field_row
-
-    return [_field_row(f) for f in fields(NbcParameters) if f.name not in NOT_USED]
+    return field_rows(NbcParameters)

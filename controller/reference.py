@@ -2,7 +2,7 @@
 
     x_ref'' + 2 zeta_f omega_f x_ref' + omega_f^2 x_ref = omega_f^2 x_cmd
 
-(`scenarios.md`). The filter is advanced with its exact zero-order-hold
+(docs/scenarios.md, "Reference generator"). The filter is advanced with its exact zero-order-hold
 discretization, so the reference does not depend on the frame; a command step
 inside a frame splits the frame at the step time. Plain Python floats: no FMI here.
 """
@@ -92,3 +92,52 @@ class Prefilter:
 
     def set_state(self, state: list[float]) -> None:
         self.x, self.dx = float(state[0]), float(state[1])
+
+
+CHANNELS = ("V", "h")
+STEP_SLOTS = 4
+NEVER = 1e9  # a step time that no run reaches: the slot is unused
+OUTPUTS = tuple(f"{ch}_ref{suffix}" for ch in CHANNELS for suffix in ("", "_dot", "_ddot"))
+OUTPUT_DOCS = {f"{ch}_ref{suffix}": f"{ch} {what}" for ch in CHANNELS
+               for suffix, what in (("", "reference"), ("_dot", "its rate"), ("_ddot", "its acceleration"))}
+
+
+def parameter_fields() -> list[tuple]:
+    """(name, type, default, description) of every parameter of the reference generator."""
+    rows = [("zeta_f", float, 0.95, "prefilter damping ratio"),
+            ("omega_f", float, 0.03, "prefilter natural frequency [rad/s]")]
+    for ch, initial in zip(CHANNELS, (7700.0, 85000.0)):
+        rows.append((f"{ch}_init", float, initial, f"initial {ch} command and reference"))
+        for k in range(1, STEP_SLOTS + 1):
+            rows.append((f"{ch}_step{k}_time", float, NEVER, f"time of {ch} command step {k} [s] ({NEVER:g}: unused)"))
+            rows.append((f"{ch}_step{k}_value", float, 0.0, f"{ch} command from step {k} on"))
+    return rows
+
+
+class ReferenceLaw:
+    """Both channels' prefilters: `step(t, dt)` advances them and gives OUTPUTS at t + dt."""
+
+    def __init__(self, values: dict[str, float]):
+        self.filters = {}
+        for ch in CHANNELS:
+            steps = [(values[f"{ch}_step{k}_time"], values[f"{ch}_step{k}_value"]) for k in range(1, STEP_SLOTS + 1)]
+            try:
+                self.filters[ch] = Prefilter(values[f"{ch}_init"], [(t, v) for t, v in steps if t < NEVER],
+                                             values["zeta_f"], values["omega_f"])
+            except ValueError as exc:
+                raise ValueError(f"channel {ch}: {exc}") from None
+
+    def outputs(self, t: float) -> tuple[float, ...]:
+        return tuple(x for ch in CHANNELS for x in self.filters[ch].outputs(t))
+
+    def step(self, t: float, dt: float) -> tuple[float, ...]:
+        for f in self.filters.values():
+            f.advance(t, dt)
+        return self.outputs(t + dt)
+
+    def state(self) -> list[float]:
+        return [x for ch in CHANNELS for x in self.filters[ch].state()]
+
+    def set_state(self, state: list[float]) -> None:
+        for i, ch in enumerate(CHANNELS):
+            self.filters[ch].set_state(state[2 * i:2 * i + 2])

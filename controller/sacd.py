@@ -1,6 +1,6 @@
 """The SACD flight computer of Bu and Qi (2022): velocity and altitude laws on one fuzzy basis.
 
-`SacdController.step(dt, measurement and reference)` returns (Phi, delta_e) for
+`SacdLaw.step(dt, measurement and reference)` returns (Phi, delta_e) for
 the sample at the start of the frame and advances every state over the frame.
 The first step starts bumplessly: the commands equal the trim inputs.
 """
@@ -17,7 +17,7 @@ from .sacd_velocity import VelocityLaw
 FUZZY_INPUTS = ("V", "h", "gamma", "theta", "Q")
 
 
-class SacdController:
+class SacdLaw:
     """Both subsystems of one variant, from a validated SacdParameters."""
 
     def __init__(self, params: SacdParameters):

@@ -1,30 +1,27 @@
-"""Every parameter of the SACD flight computer, with its default and why: the one list.
+"""Every parameter of the SACD flight computer, with its default and why: the one list (docs/sacd.md).
 
-The FMU wrapper registers one FMU parameter per field, with the field's
-documentation as its description, so the two cannot disagree.
+The shared back-stepping part is `BacksteppingParameters`; here are the critics, the
+fuzzy adaptive parameters, the variants and the effectiveness scaling.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
+
+from .backstepping_params import GAMMA_D_DOT, BacksteppingParameters, field_rows, p
 
 VARIANTS = ("paper", "improved")
-GAMMA_D_DOT = ("analytic", "filter")
-
-
-def p(default, doc: str, positive: bool = False, choices: tuple[str, ...] = ()):
-    return field(default=default, metadata={"doc": doc, "positive": positive, "choices": choices})
+__all__ = ["GAMMA_D_DOT", "VARIANTS", "SacdParameters", "parameter_fields"]
 
 
 @dataclass
-class SacdParameters:
+class SacdParameters(BacksteppingParameters):
+    label = "SACD"
+
     variant: str = p("paper", "paper: the printed laws with the control-direction and bumpless-start fixes only; "
                               "improved: also sign-correct critics and control-effectiveness scaling",
                      choices=VARIANTS)
     # Velocity subsystem, eqs. (14), (15), (27)-(31); values as printed.
-    kV1: float = p(10.0, "velocity error gain kV1 (14)", positive=True)
-    kV2: float = p(5.5, "velocity error integral gain kV2 (14)", positive=True)
     lV: float = p(0.05, "adaptation gain lV of phiV (15)", positive=True)
     leak_V: float = p(2.0, "leakage of phiV as a multiple of kV1 (printed: 2 kV1) (15)", positive=True)
     qV: float = p(5.0, "critic state weight qV (31)", positive=True)
@@ -34,18 +31,8 @@ class SacdParameters:
     AV0: float = p(1.0, "initial critic weight AV(0) (not printed; 0 would never move)")
     phiV0: float = p(0.0, "initial adaptive parameter phiV(0)")
     # Altitude subsystem, eqs. (39)-(75).
-    kh1: float = p(3.5, "altitude error gain kh1 (printed '35'; closed loop chooses the reading)", positive=True)
-    kh2: float = p(1.5, "altitude error integral gain kh2", positive=True)
-    kg1: float = p(1.9, "flight-path error gain kg1 (43)", positive=True)
-    kg2: float = p(0.2, "flight-path error integral gain kg2 (43) (printed 'O.Q': 0.2 or 0.9)", positive=True)
     lg: float = p(0.05, "adaptation gain lg of phig (44)", positive=True)
     leak_g: float = p(2.0, "leakage of phig as a multiple of kg1 (44)", positive=True)
-    tau_th: float = p(0.2, "pitch command filter time constant tau_theta (45) [s]", positive=True)
-    kth1: float = p(25.0, "pitch error gain ktheta1 (48) (printed '25')", positive=True)
-    kth2: float = p(1.2, "pitch error integral gain ktheta2 (48)", positive=True)
-    tau_Q: float = p(0.2, "pitch-rate command filter time constant tau_Q (49) [s]", positive=True)
-    kQ1: float = p(45.0, "pitch-rate error gain kQ1 (52) (printed '45')", positive=True)
-    kQ2: float = p(15.0, "pitch-rate error integral gain kQ2 (52) (printed '15')", positive=True)
     lQ: float = p(0.05, "adaptation gain lQ of phiQ (53)", positive=True)
     leak_Q: float = p(2.0, "leakage of phiQ as a multiple of kQ1 (53)", positive=True)
     KZ1: float = p(0.2, "critic basis gain KZ for e_gamma (71)", positive=True)
@@ -61,70 +48,19 @@ class SacdParameters:
     AZ1_0: float = p(1.0, "initial critic weight AZ1(0)")
     AZ2_0: float = p(1.0, "initial critic weight AZ2(0)")
     AZ3_0: float = p(1.0, "initial critic weight AZ3(0)")
-    gamma_d_dot: str = p("analytic", "how gamma_d' is obtained: analytic (from h' = V sin(gamma) and the reference "
-                                     "derivatives, V' taken as V_ref') or filter (first-order command filter)",
-                         choices=GAMMA_D_DOT)
-    tau_gd: float = p(0.05, "time constant of the gamma_d' filter when gamma_d_dot = filter [s]", positive=True)
     # Control directions and effectiveness.
-    delta_e_sign: float = p(-1.0, "sign of dQ'/d(delta_e) (the paper assumes +1; the plant has -1.5 1/s2)")
     b_V: float = p(24.7, "improved only: dV'/dPhi of the plant at trim [ft/s2]")
     b_g: float = p(1.0, "improved only: scaling of the flight-path step (1 = as printed; the plant's "
                         "dgamma'/dtheta = 0.0697 1/s makes that loop 14 times faster and diverges)")
     b_Q: float = p(-1.526, "improved only: dQ'/d(delta_e) of the plant at trim [1/s2]")
-    # Bumpless start: the first commands equal the trim inputs.
-    bumpless: int = p(1, "1: preset the integrators at the first sample so that the first commands are the trim "
-                         "inputs and theta_c = theta, Q_c = Q; 0: every integrator starts at 0, as printed")
-    Phi_trim: float = p(0.268, "trim fuel equivalence ratio (the first Phi command)")
-    delta_e_trim: float = p(0.2189, "trim elevator deflection [rad] (the first delta_e command)")
-    # Fuzzy rule base (grid of Gaussian memberships over the flight envelope), eq. (8).
-    fz_V_low: float = p(7000.0, "fuzzy axis V: lowest centre [ft/s]")
-    fz_V_high: float = p(9000.0, "fuzzy axis V: highest centre [ft/s]")
-    fz_V_n: int = p(3, "fuzzy axis V: number of membership functions")
-    fz_h_low: float = p(80000.0, "fuzzy axis h: lowest centre [ft]")
-    fz_h_high: float = p(90000.0, "fuzzy axis h: highest centre [ft]")
-    fz_h_n: int = p(3, "fuzzy axis h: number of membership functions")
-    fz_gamma_low: float = p(-0.05, "fuzzy axis gamma: lowest centre [rad]")
-    fz_gamma_high: float = p(0.05, "fuzzy axis gamma: highest centre [rad]")
-    fz_gamma_n: int = p(3, "fuzzy axis gamma: number of membership functions")
-    fz_theta_low: float = p(-0.05, "fuzzy axis theta: lowest centre [rad]")
-    fz_theta_high: float = p(0.1, "fuzzy axis theta: highest centre [rad]")
-    fz_theta_n: int = p(3, "fuzzy axis theta: number of membership functions")
-    fz_Q_low: float = p(-0.1, "fuzzy axis Q: lowest centre [rad/s]")
-    fz_Q_high: float = p(0.1, "fuzzy axis Q: highest centre [rad/s]")
-    fz_Q_n: int = p(3, "fuzzy axis Q: number of membership functions")
-    fz_width: float = p(1.0, "fuzzy membership standard deviation as a fraction of the centre spacing",
-                        positive=True)
 
     def validate(self) -> None:
-        """Refuse what the laws cannot run with; the message names the parameter."""
-        for f in fields(self):
-            value = getattr(self, f.name)
-            choices = f.metadata.get("choices")
-            if choices:
-                if value not in choices:
-                    raise ValueError(f"SACD parameter {f.name} = {value!r} is not one of {', '.join(choices)}")
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"SACD parameter {f.name} = {value!r} is not a finite number")
-            if f.metadata.get("positive") and value <= 0:
-                raise ValueError(f"SACD parameter {f.name} = {value} must be positive")
-        if self.delta_e_sign not in (-1.0, 1.0):
-            raise ValueError(f"SACD parameter delta_e_sign = {self.delta_e_sign} must be -1 or +1")
+        super().validate()
         for name in ("b_V", "b_g", "b_Q"):
             if getattr(self, name) == 0:
                 raise ValueError(f"SACD parameter {name} must not be zero")
-        if self.bumpless not in (0, 1):
-            raise ValueError(f"SACD parameter bumpless = {self.bumpless} must be 0 or 1")
-        for axis in ("V", "h", "gamma", "theta", "Q"):
-            if getattr(self, f"fz_{axis}_n") < 1:
-                raise ValueError(f"SACD parameter fz_{axis}_n must be at least 1")
-
-
-def _field_row(f):
-    kind = f.type if isinstance(f.type, type) else {"float": float, "int": int, "str": str}[f.type]
-    return f.name, kind, f.default, f.metadata["doc"]
 
 
 def parameter_fields():
-    """(name, type, default, description) of every parameter, in declaration order."""
-    return [_field_row(f) for f in fields(SacdParameters)]
+    """(name, type, default, description) of every SACD parameter, in declaration order."""
+    return field_rows(SacdParameters)

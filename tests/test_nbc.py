@@ -10,8 +10,9 @@ import pytest
 from fmpy import read_model_description
 
 from controller.fuzzy import Axis
-from controller.nbc import NbcController
-from controller.nbc_params import NOT_USED, NbcParameters, nbc_parameter_fields
+from controller.nbc import NbcLaw
+from controller.nbc_params import NbcParameters, nbc_parameter_fields
+from controller.sacd_params import parameter_fields as sacd_parameter_fields
 from controller.rbf import GridRbf
 
 from .test_controller_fmus import Slave
@@ -28,18 +29,18 @@ def test_grid_activations_are_products_of_one_dimensional_gaussians():
 
 
 def test_default_network_has_243_nodes_per_function():
-    law = NbcController(NbcParameters())
+    law = NbcLaw(NbcParameters())
     assert law.W.shape == (3, 243)
 
 
 def test_first_commands_equal_the_trim_inputs():
-    law = NbcController(NbcParameters(Phi_trim=0.27, delta_e_trim=0.22))
+    law = NbcLaw(NbcParameters(Phi_trim=0.27, delta_e_trim=0.22))
     assert law.step(1e-3, *sample()) == (pytest.approx(0.27, abs=1e-15), pytest.approx(0.22, abs=1e-15))
 
 
 def test_weights_follow_the_sigma_modified_law_by_hand():
     p = NbcParameters()
-    law = NbcController(p)
+    law = NbcLaw(p)
     law.step(1e-3, *sample())  # start
     s = law.rbf.activations((7702.0, 85000.0, 0.0, 0.0287, 0.0))
     w0 = law.W.copy()
@@ -52,20 +53,20 @@ def test_weights_follow_the_sigma_modified_law_by_hand():
 
 def test_saturated_command_drives_the_auxiliary_error():
     p = NbcParameters(Phi_max=0.3)
-    law = NbcController(p)
+    law = NbcLaw(p)
     law.step(1e-3, *sample())
     phi, _ = law.step(0.01, *sample(V=7690.0))  # a 10 ft/s deficit asks for Phi far above 0.3
     assert phi > 0.3
     decay = math.exp(-p.c_aux * 0.01)
     assert law.xi_V == pytest.approx((0.3 - phi) / p.c_aux * (1 - decay))
-    off = NbcController(NbcParameters(Phi_max=0.3, aux=0))
+    off = NbcLaw(NbcParameters(Phi_max=0.3, aux=0))
     off.step(1e-3, *sample())
     off.step(0.01, *sample(V=7690.0))
     assert off.xi_V == 0.0
 
 
 def test_state_round_trip_reproduces_the_trajectory():
-    law = NbcController(NbcParameters())
+    law = NbcLaw(NbcParameters())
     for k in range(20):
         law.step(1e-3, *sample(V=7700.0 + 0.1 * k))
     saved = law.state()
@@ -78,7 +79,7 @@ def test_state_round_trip_reproduces_the_trajectory():
                                          ("kV1", -10.0)])
 def test_invalid_parameters_are_refused(name, value):
     with pytest.raises(ValueError, match=name):
-        NbcController(NbcParameters(**{name: value}))
+        NbcLaw(NbcParameters(**{name: value}))
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +95,8 @@ def test_nbc_fmu_validates_and_exposes_only_its_own_parameters(nbc_fmu):
     md = read_model_description(str(nbc_fmu))
     params = [v.name for v in md.modelVariables if v.causality == "parameter"]
     assert params == [name for name, *_ in nbc_parameter_fields()]
-    assert not set(params) & set(NOT_USED)
+    critics = {"variant", "KV", "AV0", "alphaZ", "b_V", "lV"}  # SACD's own: the critics, adaptation, variants
+    assert critics <= {name for name, *_ in sacd_parameter_fields()} and not set(params) & critics
     start = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter" and v.type == "Real"}
     assert start["delta_e_max"] == pytest.approx(math.radians(30))
 

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from controller import critic
 from controller.fuzzy import Axis, GridRuleBase
-from controller.sacd import SacdController
+from controller.sacd import SacdLaw
 from controller.sacd_altitude import AltitudeLaw
 from controller.sacd_params import SacdParameters, parameter_fields
 from controller.sacd_velocity import VelocityLaw
@@ -75,7 +75,7 @@ def test_improved_critic_opposes_the_error():
 
 
 def test_printed_critic_with_zero_initial_weight_never_learns():
-    law = SacdController(SacdParameters(AV0=0.0, AZ1_0=0.0, AZ2_0=0.0, AZ3_0=0.0))
+    law = SacdLaw(SacdParameters(AV0=0.0, AZ1_0=0.0, AZ2_0=0.0, AZ3_0=0.0))
     for k in range(200):
         law.step(1e-3, *sample(V=7700.0 + 5 * math.sin(k / 10), h=85000.0 - 20.0))
     assert law.velocity.AV == 0.0 and law.altitude.AZ == [0.0, 0.0, 0.0]
@@ -134,14 +134,14 @@ def test_altitude_command_filter_by_hand():
 
 @pytest.mark.parametrize("variant", ["paper", "improved"])
 def test_first_commands_equal_the_trim_inputs(variant):
-    law = SacdController(SacdParameters(variant=variant, Phi_trim=0.27, delta_e_trim=0.22))
+    law = SacdLaw(SacdParameters(variant=variant, Phi_trim=0.27, delta_e_trim=0.22))
     assert law.step(1e-3, *sample()) == (pytest.approx(0.27, abs=1e-15), pytest.approx(0.22, abs=1e-15))
     phi, de = law.step(1e-3, *sample())
     assert abs(phi - 0.27) < 1e-3 and abs(de - 0.22) < 1e-3
 
 
 def test_saved_state_reproduces_the_trajectory():
-    law = SacdController(SacdParameters())
+    law = SacdLaw(SacdParameters())
     for k in range(50):
         law.step(1e-3, *sample(V=7700.0 + 0.01 * k))
     saved = law.state()
@@ -155,7 +155,7 @@ def test_saved_state_reproduces_the_trajectory():
                                          ("delta_e_sign", 0.5), ("fz_h_n", 0), ("b_V", 0.0)])
 def test_invalid_parameters_are_refused_with_their_name(name, value):
     with pytest.raises(ValueError, match=name):
-        SacdController(SacdParameters(**{name: value}))
+        SacdLaw(SacdParameters(**{name: value}))
 
 
 def test_every_parameter_has_a_description_and_a_default():
@@ -166,7 +166,7 @@ def test_every_parameter_has_a_description_and_a_default():
 @given(st.lists(st.floats(-1e6, 1e6), min_size=10, max_size=10), st.floats(1e-4, 0.1))
 @settings(max_examples=200, deadline=None)
 def test_any_finite_sample_gives_finite_commands_or_a_clear_failure(values, dt):
-    law = SacdController(SacdParameters())
+    law = SacdLaw(SacdParameters())
     values[0] = abs(values[0]) + 1.0  # V > 0
     try:
         phi, de = law.step(dt, *values)

@@ -3,7 +3,8 @@
 Needs numpy in the host Python (its networks are vectors), as FMPy and libcosimpy hosts have.
 """
 
-from controller import fmu_support, nbc, nbc_params  # the builder bundles the laws under a unique name
+from controller import nbc, nbc_params  # the builder bundles the laws under a unique name
+from controller.fmus import fmu_support  # bundled into that same package
 
 INTERNALS = {
     "xi_V": "auxiliary error state of Phi (saturation compensation)",
@@ -14,7 +15,7 @@ INTERNALS = {
 }
 
 
-class NbcController(fmu_support.LawSlave):
+class NbcController(fmu_support.ControllerSlave):
     author = "hfv-cosim"
     description = ("Neural back-stepping baseline (NBC, after Bu et al. 2016): RBF networks with full weight "
                    "vectors and auxiliary error compensation of saturated inputs")
@@ -23,10 +24,7 @@ class NbcController(fmu_support.LawSlave):
     internals = INTERNALS
 
     def make_law(self, values):
-        try:
-            return nbc.NbcController(nbc_params.NbcParameters(**values))
-        except ValueError as exc:
-            raise ValueError(str(exc).replace("SACD parameter", "NBC parameter")) from None
+        return nbc.NbcLaw(nbc_params.NbcParameters(**values))
 
     def publish(self):
         law = self.law

@@ -1,6 +1,7 @@
 """SacdController.fmu: the SACD flight computer behind the controller contract (a thin pythonfmu wrapper)."""
 
-from controller import fmu_support, sacd, sacd_params  # the builder bundles the laws under a unique name
+from controller import sacd, sacd_params  # the builder bundles the laws under a unique name
+from controller.fmus import fmu_support  # bundled into that same package
 
 INTERNALS = {
     "Phi_s": "main part of the Phi command, before the effectiveness scaling",
@@ -15,7 +16,7 @@ INTERNALS = {
 }
 
 
-class SacdController(fmu_support.LawSlave):
+class SacdController(fmu_support.ControllerSlave):
     author = "hfv-cosim"
     description = ("Single-network adaptive critic (SACD) tracking controller of Bu and Qi (IEEE TFS 2022): "
                    "variant 'paper' (printed laws) or 'improved'")
@@ -24,7 +25,7 @@ class SacdController(fmu_support.LawSlave):
     internals = INTERNALS
 
     def make_law(self, values):
-        return sacd.SacdController(sacd_params.SacdParameters(**values))
+        return sacd.SacdLaw(sacd_params.SacdParameters(**values))
 
     def publish(self):
         # The command parts belong to the sample just taken; the states are those the next sample starts from.
