@@ -11,9 +11,18 @@ import hashlib
 import json
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from fmpy import read_model_description
+
+from plant_fmu.trim import linearize, trim
+from plant_fmu.variables import STATES
+
+from .lqr import design
+from .nbc_params import nbc_parameter_fields
 
 HERE = Path(__file__).parent
 FMU_SCRIPTS = HERE / "fmus"
@@ -58,7 +67,6 @@ def _forget_stale(package: str) -> str:
 def _build(script_name: str, out: Path, extra_files: dict[str, str] | None = None) -> Path:
     """Build in a fresh interpreter: one that has run Python FMUs holds their bundled copies of
     pythonfmu (without the binaries the builder packs) and of the laws on sys.path and in sys.modules."""
-    import subprocess
 
     out = Path(out).resolve()  # the builder runs in the project directory, not the caller's
     with tempfile.TemporaryDirectory(prefix="hfv-ctrl-args-") as tmp:
@@ -74,7 +82,7 @@ def _build(script_name: str, out: Path, extra_files: dict[str, str] | None = Non
 
 
 def _build_here(script_name: str, out: Path, extra_files: dict[str, str] | None = None) -> Path:
-    from pythonfmu.builder import FmuBuilder
+    from pythonfmu.builder import FmuBuilder  # only in the builder's fresh interpreter (see _build)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     package = laws_package()
@@ -128,10 +136,7 @@ def build_reference(out_dir: Path | str) -> Path:
 
 def lqr_design(plant_fmu: Path | str) -> dict:
     """Trim, linearize and design the LQR gains from the plant FMU: the parameters the FMU bakes in."""
-    from plant_fmu.trim import linearize, trim
-    from plant_fmu.variables import STATES
 
-    from .lqr import design
 
     point = trim(plant_fmu)
     a, b = linearize(plant_fmu, point)
@@ -158,8 +163,6 @@ def build_lqr(out_dir: Path | str, plant_fmu: Path | str) -> Path:
 
 def sacd_defaults(plant_fmu: Path | str) -> dict:
     """The SACD parameters taken from the plant at build time: trim inputs and control effectiveness."""
-    from plant_fmu.trim import linearize, trim
-    from plant_fmu.variables import STATES
 
     point = trim(plant_fmu)
     _, b = linearize(plant_fmu, point)
@@ -175,9 +178,7 @@ def build_sacd(out_dir: Path | str, plant_fmu: Path | str) -> Path:
 
 def nbc_defaults(plant_fmu: Path | str) -> dict:
     """The NBC parameters taken from the plant at build time: the trim inputs and the actuator limits."""
-    from fmpy import read_model_description
 
-    from .nbc_params import nbc_parameter_fields
 
     start = {v.name: float(v.start) for v in read_model_description(str(plant_fmu)).modelVariables
              if v.start is not None}

@@ -42,7 +42,7 @@ def parameter_fields() -> list[tuple]:
 
 def care(a, b, q, r):
     """Stabilizing solution P of A'P + PA - PBR^-1B'P + Q = 0 (Hamiltonian eigenvectors)."""
-    import numpy as np
+    import numpy as np  # the design alone needs numpy; the law runs in hosts without it
 
     a, b, q, r = (np.asarray(m, dtype=float) for m in (a, b, q, r))
     n = a.shape[0]
@@ -62,7 +62,7 @@ def design(a_full, b_full, state_names, state_scale=None, command_scale=None) ->
 
     a_full, b_full: x' = A x + B u of the plant in the order `state_names`, u = (Phi, delta_e).
     """
-    import numpy as np
+    import numpy as np  # the design alone needs numpy; the law runs in hosts without it
 
     sx = {**DEFAULT_STATE_SCALE, **(state_scale or {})}
     su = {**DEFAULT_COMMAND_SCALE, **(command_scale or {})}

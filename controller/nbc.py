@@ -1,4 +1,4 @@
-"""The NBC baseline (nbc-baseline.md): neural back-stepping with auxiliary error compensation.
+"""The NBC baseline (docs/nbc.md): neural back-stepping with auxiliary error compensation.
 
 SACD's subsystem split, back-stepping chain, gains, command filters, control
 direction and bumpless start, with two differences:

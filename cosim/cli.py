@@ -3,11 +3,32 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
 import sys
+import tempfile
+import time
+import traceback
 from pathlib import Path
+
+from controller.build import ControllerBuildError
+from plant_fmu.build import BuildError, build, ensure_built
+from plant_fmu.trim import PlantError, TrimError, trim
+
+from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER
+from .config.scenario import PROJECT_SCENARIOS, load_scenario, load_system
+from .engine.interrupt import INTERRUPT, Interrupted
+from .engine.master import ConfigError
+from .jobs.bench import main as bench_main
+from .jobs.campaign import run_campaign, tls_security
+from .jobs.compare import compare
+from .jobs.contract_check import violations
+from .jobs.gate import cases, write_junit
+from .jobs.run import prepare, run_scenario
+from .jobs.ssp import export_ssp
+from .reporting.progress import ProgressBar
 
 EXIT_OK, EXIT_ENDED_EARLY, EXIT_USAGE, EXIT_BUG = 0, 1, 2, 3
 
@@ -66,7 +87,6 @@ def _parse_params(items: list[str]) -> dict[str, float]:
 
 
 def _plant_fmu(args: argparse.Namespace) -> Path:
-    from plant_fmu.build import ensure_built
 
     if getattr(args, "fmu", None):
         path = Path(args.fmu)
@@ -77,9 +97,7 @@ def _plant_fmu(args: argparse.Namespace) -> Path:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    import hashlib
 
-    from plant_fmu.build import build
 
     fmu = build(args.out)
     digest = hashlib.sha256(fmu.read_bytes()).hexdigest()
@@ -88,7 +106,6 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 
 def cmd_trim(args: argparse.Namespace) -> int:
-    from plant_fmu.trim import trim
 
     fmu = _plant_fmu(args)
     point = trim(fmu, V=args.V, h=args.h, parameters=_parse_params(args.param))
@@ -158,8 +175,6 @@ def _summary(out) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .reporting.progress import ProgressBar
-    from .jobs.run import run_scenario
 
     out_dir = args.out or f"results/{Path(args.scenario).stem}"
     bar = ProgressBar(f"{Path(args.scenario).stem}")
@@ -167,7 +182,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step,
                            scheme=args.scheme, stop_time=args.stop_time, build_dir=args.build_dir,
                            figures=not args.no_figures, progress=bar, record_every=args.record_every,
-                           overrides=_parse_sets(args.set))
+                           overrides=_parse_sets(args.set), overrides_source="--set")
     finally:
         bar.close()
     print(_summary(out))
@@ -189,8 +204,6 @@ def _ended(out) -> int:
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
-    from .jobs.run import prepare
-    from .jobs.ssp import export_ssp
 
     sc, master = prepare(args.scenario, controller=args.controller, step=args.step, build_dir=args.build_dir)
     out = export_ssp(master, args.out, sc.name, sc.start_time, sc.stop_time, sc.step)
@@ -200,9 +213,6 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .jobs.compare import compare
-    from .engine.interrupt import INTERRUPT
-    from .reporting.progress import ProgressBar
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     out = Path(args.out or f"results/compare-{Path(args.scenario).stem}")
@@ -225,8 +235,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_check_controller(args: argparse.Namespace) -> int:
-    from .jobs.contract_check import violations
-    from .config.scenario import load_system
 
     if not Path(args.fmu).is_file():
         raise CliError(f"{args.fmu}: no such file")
@@ -246,9 +254,6 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
 
 
 def cmd_gate(args: argparse.Namespace) -> int:
-    from .jobs.gate import cases, write_junit
-    from .jobs.run import run_scenario
-    from .config.scenario import load_scenario
 
     bounds = {}
     if args.max_V_err is not None:
@@ -287,15 +292,15 @@ def cmd_gate(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from .jobs.campaign import run_campaign, tls_security
-    from .engine.interrupt import INTERRUPT
-    from .reporting.progress import ProgressBar
 
     out = Path(args.out or f"results/campaign-{Path(args.scenario).stem}-{Path(args.controller).stem}")
     tls = [args.tls_ca_file, args.tls_cert, args.tls_key]
     if any(tls) and not all(tls):
         raise CliError("TLS needs all of --tls-ca-file, --tls-cert and --tls-key")
     security = tls_security(*tls) if all(tls) else None
+    if args.scheduler and args.scheduler.startswith("tls://") and security is None:
+        raise CliError(f"--scheduler {args.scheduler}: a tls:// scheduler needs --tls-ca-file, --tls-cert and "
+                       "--tls-key")
     if args.dry_run:
         plan = run_campaign(args.scenario, args.controller, args.samples, args.uncertainty, out, seed=args.seed,
                             workers=args.workers, scheduler=args.scheduler, timeout=args.timeout,
@@ -325,13 +330,11 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .jobs.bench import main as bench_main
 
     return bench_main(args)
 
 
 def _add_build_dir(p: argparse.ArgumentParser) -> None:
-    from .config.catalog import DEFAULT_BUILD_DIR
 
     p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", str(DEFAULT_BUILD_DIR)),
                    help=f"where the FMUs are built on first use (default {DEFAULT_BUILD_DIR}, "
@@ -342,8 +345,6 @@ def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="hfv-cosim", description=__doc__)
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
-    from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER
-    from .config.scenario import PROJECT_SCENARIOS
 
     p = sub.add_parser("run", help="run a scenario (the default job): result.csv, metrics.json, figures")
     p.add_argument("--scenario", default="nominal", help="scenario name in scenarios/ or a TOML file (default nominal)")
@@ -449,9 +450,6 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def _save_traceback() -> Path:
-    import tempfile
-    import time
-    import traceback
 
     path = Path(tempfile.gettempdir()) / f"hfv-cosim-traceback-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.txt"
     path.write_text(traceback.format_exc())
@@ -461,13 +459,8 @@ def _save_traceback() -> Path:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script. Exit codes: 0 done, 1 ended early or a gate failed, 2 bad input
     (one line), 3 a bug (one line and where the traceback was saved)."""
-    from plant_fmu.build import BuildError
-    from plant_fmu.trim import PlantError, TrimError
 
-    from controller.build import ControllerBuildError
 
-    from .engine.interrupt import INTERRUPT, Interrupted
-    from .engine.master import ConfigError
 
     try:
         args = make_parser().parse_args(argv)

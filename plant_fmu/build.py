@@ -16,7 +16,11 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+import fmpy
+from fmpy import read_model_description
+
 from . import codegen
+from .trim import trim
 from .variables import MODEL_NAME, VARIABLES, Variable, with_starts
 
 C_DIR = Path(__file__).parent / "c"
@@ -34,7 +38,6 @@ class BuildError(RuntimeError):
 
 def fmi_headers_dir() -> Path:
     """The FMI 2.0 headers shipped with FMPy."""
-    import fmpy
 
     path = Path(fmpy.__file__).parent / "c-code"
     if not (path / "fmi2Functions.h").exists():
@@ -104,7 +107,6 @@ def _package(variables: tuple[Variable, ...], fmu: Path, work: Path) -> None:
 
 def shipped_sources(fmu: Path | str, dest: Path) -> list[Path]:
     """Extract the sources/ of a built FMU into dest; returns the C files it lists."""
-    from fmpy import read_model_description
 
     dest.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(fmu) as z:
@@ -129,7 +131,6 @@ def inputs_digest() -> str:
 
 def build(out_dir: Path | str = DEFAULT_OUT) -> Path:
     """Build HfvPlant.fmu into out_dir (trimmed defaults) and return its path."""
-    from .trim import trim
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -9,9 +9,10 @@ logger keeps the FMU's messages, usable with FMPy's `instantiate(callbacks=...)`
 from __future__ import annotations
 
 import ctypes
+import zipfile
 from ctypes import POINTER, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from fmpy import calloc, free
 from fmpy.fmi2 import (
@@ -110,8 +111,6 @@ _SIGNATURES = {
 def archive_problem(fmu: Path | str) -> str | None:
     """What keeps a file from being unpacked as an FMU (not a zip, no modelDescription.xml, a member that
     would land outside the folder), or None."""
-    import zipfile
-    from pathlib import PurePosixPath
 
     fmu = Path(fmu)
     if not fmu.is_file():

@@ -13,7 +13,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Model
 
+from .fmi2_ctypes import LogCapture, archive_problem
 from .variables import INIT_PARAMETER, INPUTS, STATES
 
 _DBL = ctypes.POINTER(ctypes.c_double)
@@ -35,10 +39,7 @@ class PlantModel:
 
     def __init__(self, fmu: Path | str, parameters: dict[str, float] | None = None,
                  instance_name: str = "trim"):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Model
 
-        from .fmi2_ctypes import LogCapture, archive_problem
 
         self.fmu_path = Path(fmu)
         problem = archive_problem(self.fmu_path)
@@ -76,7 +77,6 @@ class PlantModel:
 
     @contextmanager
     def _refused(self):
-        from fmpy.fmi1 import FMICallException
 
         try:
             yield
@@ -97,7 +97,6 @@ class PlantModel:
         return self._dx.copy()
 
     def close(self) -> None:
-        from fmpy.fmi1 import FMICallException
 
         try:
             self.fmu.terminate()

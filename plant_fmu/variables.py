@@ -1,15 +1,15 @@
 """The plant FMU's variables: the one source of truth.
 
 Both the C value references (`model_variables.h/.c`) and `modelDescription.xml`
-are generated from the table below, so the two cannot disagree. Values and
-names follow `shared/spec/hfv-plant.md`; the flexible-mode coefficients are the
-project's documented assumptions from that file.
+are generated from the table below, so the two cannot disagree. docs/model.md
+explains every value and gives its source; the flexible-mode coefficients are
+the project's documented assumptions.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 MODEL_NAME = "HfvPlant"
 DESCRIPTION = (
@@ -231,7 +231,6 @@ INIT_PARAMETER = {s: f"{s}_init" for s in STATES}
 
 def with_starts(starts: dict[str, float]) -> tuple[Variable, ...]:
     """The table with the given start values replaced (used to bake the trim in)."""
-    from dataclasses import replace
 
     unknown = set(starts) - set(BY_NAME)
     if unknown:

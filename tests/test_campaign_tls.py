@@ -113,6 +113,6 @@ def test_the_command_line_runs_a_campaign_over_tls_and_refuses_a_client_without_
                  "--tls-key", key]) == 0
     assert main([*args, "--out", str(tmp_path / "no")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["hfv-cosim: error: a tls:// scheduler needs a CA file, a certificate and a key "
-                   "(--tls-ca-file, --tls-cert, --tls-key)"]
+    assert err == [f"hfv-cosim: error: --scheduler {address}: a tls:// scheduler needs --tls-ca-file, --tls-cert "
+                   "and --tls-key"]
     assert main([*args, "--out", str(tmp_path / "half"), "--tls-ca-file", ca]) == 2

@@ -137,7 +137,7 @@ def test_help_exits_0(args, capsys):
 
 def test_a_bug_is_one_line_exit_3_and_the_traceback_in_a_file(monkeypatch, capsys, tmp_path):
     """The last line of defence of the CLI: an exception nobody expected (here planted) is not a traceback."""
-    import cosim.jobs.run
+    import cosim.cli
     from cosim.cli import main
 
     def planted(*args, **kwargs):
@@ -147,7 +147,7 @@ def test_a_bug_is_one_line_exit_3_and_the_traceback_in_a_file(monkeypatch, capsy
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     monkeypatch.delenv("HFV_COSIM_DEBUG", raising=False)
-    monkeypatch.setattr(cosim.jobs.run, "run_scenario", planted)
+    monkeypatch.setattr(cosim.cli, "run_scenario", planted)
     assert main(["run"]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "internal error (a bug, please report it): ZeroDivisionError: planted" in err[0]

@@ -8,7 +8,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from plant_fmu.build import DEFAULT_OUT as DEFAULT_BUILD_DIR  # every FMU is built beside the plant
+from controller.build import build_lqr, build_nbc, build_reference, build_sacd
+from plant_fmu.build import (
+    DEFAULT_OUT as DEFAULT_BUILD_DIR,  # every FMU is built beside the plant
+)
+from plant_fmu.build import ensure_built
 
 from ..engine.master import ConfigError
 
@@ -24,13 +28,11 @@ CONTROLLER_PARAMETERS = {"sacd": {"variant": "paper"}, "sacd-improved": {"varian
 
 
 def plant(build_dir: Path | str = DEFAULT_BUILD_DIR) -> Path:
-    from plant_fmu.build import ensure_built
 
     return ensure_built(build_dir)
 
 
 def reference(build_dir: Path | str = DEFAULT_BUILD_DIR) -> Path:
-    from controller.build import build_reference
 
     return build_reference(build_dir)
 
@@ -43,15 +45,12 @@ def controller(name_or_file: str, build_dir: Path | str = DEFAULT_BUILD_DIR) -> 
             raise ConfigError(f"controller FMU not found: {path}")
         return path
     if name_or_file == "lqr":
-        from controller.build import build_lqr
 
         return build_lqr(build_dir, plant(build_dir))
     if name_or_file == "nbc":
-        from controller.build import build_nbc
 
         return build_nbc(build_dir, plant(build_dir))
     if name_or_file in ("sacd", "sacd-improved"):
-        from controller.build import build_sacd
 
         return build_sacd(build_dir, plant(build_dir))
     raise ConfigError(f"no controller '{name_or_file}' (known: {', '.join(CONTROLLERS)}, or a path to an .fmu)")

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from ..reporting.figures import check_figures
 from ..engine.master import SCHEMES, Component, ConfigError, Contract, System
+from ..reporting.figures import check_figures
 
 BUILTIN = "builtin:"
 DEFAULT_RECORD_EVERY = 10  # a scenario without record_every records every 10th communication point

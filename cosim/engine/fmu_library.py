@@ -48,7 +48,7 @@ def is_loaded(library: Path | str) -> bool:
 
 
 def _dlclose(handle: int) -> None:
-    from _ctypes import dlclose
+    from _ctypes import dlclose  # CPython's own; not part of ctypes' public names
 
     dlclose(handle)
 

@@ -23,9 +23,20 @@ from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
 import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
 
-from plant_fmu.fmi2_ctypes import (STATUS, LastSuccessfulTime, LogCapture, Terminated, archive_problem,
-                                   binary_path, bind)
+from plant_fmu.fmi2_ctypes import (
+    STATUS,
+    LastSuccessfulTime,
+    LogCapture,
+    Terminated,
+    archive_problem,
+    binary_path,
+    bind,
+)
+
 from .fmu_library import release_python_state, remove_unpacked, unload
 from .interrupt import Interrupt
 from .recording import BLOCK_ROWS, FLUSH_SECONDS, SeriesKeeper, Sink
@@ -108,7 +119,6 @@ class _Loaded:
     """An FMU's model description and, once instantiated, its slave and raw functions."""
 
     def __init__(self, comp: Component, source: str):
-        from fmpy import read_model_description
 
         self.name = comp.name
         self.path = Path(comp.fmu)
@@ -145,8 +155,6 @@ class _Loaded:
         return v
 
     def instantiate(self, start: float, stop: float) -> None:
-        from fmpy import extract
-        from fmpy.fmi2 import FMU2Slave
 
         self.unzip_dir = extract(str(self.path))
         ident = self.md.coSimulation.modelIdentifier
@@ -185,7 +193,6 @@ class _Loaded:
         helper is released after its instance is freed and while the library is still
         ours, and the folder goes only once nothing of the library is mapped.
         """
-        from fmpy.fmi1 import FMICallException
 
         if self.slave is not None:
             if self.initialized:
@@ -394,7 +401,6 @@ class Master:
                 f.close()
 
     def _initialize(self, fmus: list[_Loaded], start: float, stop: float, intr: Interrupt | None = None) -> None:
-        from fmpy.fmi1 import FMICallException
 
         def call(f: _Loaded, what: str, fn, *args):
             try:

@@ -17,6 +17,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from ..config import catalog
+from ..reporting.results import CsvStream
+from .run import prepare
+from .ssp import export_ssp, fmpy_parameter_set
+
 
 def _floor(master, seconds: float, step: float) -> float:
     """µs per step of the unrolled FMI calls of the Gauss-Seidel plan."""
@@ -39,7 +44,6 @@ def _floor(master, seconds: float, step: float) -> float:
 
 
 def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None = None) -> float:
-    from ..reporting.results import CsvStream
 
     sinks = [CsvStream(csv_dir / "result.csv")] if csv_dir else []
     r = master.run(seconds, step, scheme, record_every=10, sinks=sinks)
@@ -51,9 +55,8 @@ def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None
 
 
 def _simulate_ssp(ssp: Path, master, seconds: float, step: float) -> float:
-    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.simulation import simulate_ssp  # heavy: imported on use
 
-    from .ssp import fmpy_parameter_set
 
     ps, _ = fmpy_parameter_set(master)  # String parameters left out: it cannot set them
     t0 = time.perf_counter()
@@ -62,8 +65,8 @@ def _simulate_ssp(ssp: Path, master, seconds: float, step: float) -> float:
 
 
 def _libcosim(ssp: Path, seconds: float, step: float) -> float:
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimExecution import CosimExecution  # optional (test extra): imported on use
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # optional, as above
 
     log_output_level(CosimLogLevel.ERROR)
     execution = CosimExecution.from_ssp_file(str(ssp), step_size=int(round(step * 1e9)))
@@ -77,10 +80,7 @@ def _libcosim(ssp: Path, seconds: float, step: float) -> float:
 def measure(scenario: str = "nominal", controller: str | None = None, seconds: float = 10.0, repeat: int = 3,
             build_dir=None) -> tuple[dict[str, float], dict[str, str]]:
     """Best-of-`repeat` µs per macro step for every contender, and why those that could not run failed."""
-    from .run import prepare
-    from .ssp import export_ssp
 
-    from ..config import catalog
 
     sc, master = prepare(scenario, controller=controller, build_dir=build_dir or catalog.DEFAULT_BUILD_DIR)
     step = sc.step
@@ -111,7 +111,6 @@ def measure(scenario: str = "nominal", controller: str | None = None, seconds: f
 
 def main(args) -> int:
     """Print the table of `measure` with ratios to the floor and real-time factors at the scenario's step."""
-    from .run import prepare
 
     sc, _ = prepare(args.scenario, controller=args.controller, build_dir=args.build_dir)
     print(f"benchmark: {sc.name} with {args.controller or sc.controller}, step {sc.step:g} s, "

@@ -11,7 +11,9 @@ there. At the end: `runs.csv`, `summary.md`, `summary.json` and figures.
 
 from __future__ import annotations
 
+import csv
 import hashlib
+import io
 import json
 import math
 import os
@@ -24,12 +26,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..config import catalog
-from ..engine.interrupt import INTERRUPT, Interrupt
-from .isolation import run_child
-from ..engine.master import ConfigError, Master
-from ..reporting.results import atomic_file, probe_outputs, write_json
 from ..config.scenario import load_scenario, to_system
 from ..config.uncertainty import load_uncertainty
+from ..engine.interrupt import INTERRUPT, Interrupt
+from ..engine.master import ConfigError, Master
+from ..reporting.results import atomic_file, probe_outputs, write_json
+from .isolation import run_child
 
 if TYPE_CHECKING:
     from distributed.security import Security
@@ -210,8 +212,7 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
     if not (isinstance(samples, int) and samples >= 1):
         raise ConfigError(f"the number of samples must be a positive integer, got {samples}")
     if scheduler and scheduler.startswith("tls://") and security is None:
-        raise ConfigError("a tls:// scheduler needs a CA file, a certificate and a key "
-                          "(--tls-ca-file, --tls-cert, --tls-key)")
+        raise ConfigError("a tls:// scheduler needs a CA file, a certificate and a key")
     if scheduler is None and not (isinstance(workers, int) and workers >= 1):
         raise ConfigError(f"the number of workers must be a positive integer, got {workers}")
     if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
@@ -305,8 +306,6 @@ def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], 
         for n in tracks:
             lo, hi = r.get(f"{n}_err_min"), r.get(f"{n}_err_max")
             r[f"max_abs_{n}"] = max(abs(lo), abs(hi)) if lo is not None and hi is not None else None
-    import csv
-    import io
 
     buf = io.StringIO()
     w = csv.writer(buf)
@@ -380,7 +379,7 @@ def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], 
 
 
 def _figures(sc, rows, completed, influence, out_dir: Path, controller: str) -> list[Path]:
-    import matplotlib
+    import matplotlib  # heavy: imported on use
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

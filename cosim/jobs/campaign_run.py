@@ -11,13 +11,13 @@ import math
 import os
 import sys
 
+from ..config.scenario import Command, Tracking
 from ..engine.interrupt import Interrupt
+from ..engine.master import Component, ConfigError, Master, System
+from ..reporting.metrics import MetricsStream
 
 
 def main() -> int:
-    from ..engine.master import Component, ConfigError, Master, System
-    from ..reporting.metrics import MetricsStream
-    from ..config.scenario import Command, Tracking
 
     task = json.loads(sys.stdin.read())
     components = []

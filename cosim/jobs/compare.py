@@ -20,13 +20,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from fmpy.util import read_csv
 
 from ..config import catalog
+from ..config.scenario import load_scenario
 from ..engine.interrupt import INTERRUPT, Interrupt
-from .isolation import run_child
 from ..engine.master import ConfigError
 from ..reporting.results import atomic_file, probe_outputs
-from ..config.scenario import load_scenario
+from .isolation import run_child
 
 COLUMNS = ("controller", "status", "reason", "{t}_err_min", "{t}_err_max", "iae_{t}", "rms_{t}",
            "{c}_rms_dev", "{c}_variation", "{c}_saturated_time", "us_per_step", "real_time_factor")
@@ -171,12 +172,11 @@ def write_comparison(sc, entries: list[Entry], out_dir: Path) -> list[Path]:
 
 
 def _overlays(sc, entries: list[Entry], out_dir: Path) -> list[Path]:
-    import matplotlib
+    import matplotlib  # heavy: imported on use
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from fmpy.util import read_csv
 
     data = {}
     for e in entries:

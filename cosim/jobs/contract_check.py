@@ -10,13 +10,15 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
+from fmpy import read_model_description
+
 from plant_fmu.fmi2_ctypes import archive_problem
+
 from ..engine.master import Contract
 
 
 def violations(fmu: Path | str, contract: Contract) -> list[str]:
     """What keeps the FMU from serving as the controller; [] when it obeys the contract."""
-    from fmpy import read_model_description
 
     fmu = Path(fmu)
     problem = archive_problem(fmu)

@@ -8,13 +8,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..config import catalog
-from ..reporting.figures import check_recorded, write_figures
+from ..config.scenario import Scenario, load_scenario, to_system
 from ..engine.interrupt import INTERRUPT, Interrupt, Interrupted
 from ..engine.master import SCHEMES, ConfigError, Master, RunResult
+from ..reporting.figures import check_recorded, write_figures
 from ..reporting.metrics import MetricsStream
-from ..reporting.results import CsvStream
-from ..reporting.results import probe_outputs, write_json
-from ..config.scenario import Scenario, load_scenario, to_system
+from ..reporting.results import CsvStream, probe_outputs, write_json
 
 KEEP_ROWS = 1 << 17  # rows a run keeps in memory for its figures; every row still goes to result.csv
 
@@ -31,7 +30,7 @@ def prepare(scenario: str | Scenario = "nominal", controller: str | None = None,
             scheme: str | None = None, stop_time: float | None = None,
             build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
             record_every: int | None = None, overrides: dict[str, dict] | None = None,
-            overrides_source: str = "--set", interrupt: Interrupt = INTERRUPT) -> tuple[Scenario, Master]:
+            overrides_source: str = "overrides", interrupt: Interrupt = INTERRUPT) -> tuple[Scenario, Master]:
     """The scenario with the overrides applied, and a Master checked against its FMUs (built on first use)."""
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     changes = {}
@@ -75,14 +74,14 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                  stop_time: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
                  figures: bool = True, progress=None, record_every: int | None = None,
                  overrides: dict[str, dict] | None = None, also_writes: list[Path] = (),
-                 interrupt: Interrupt = INTERRUPT) -> RunOutput:
+                 interrupt: Interrupt = INTERRUPT, overrides_source: str = "overrides") -> RunOutput:
     """Run a scenario and write result.csv (as the run goes), metrics.json and the figures into out_dir.
 
     Every output path, and `also_writes` (files the caller writes afterwards), is probed
     before the first step, so a bad one fails in a second rather than after the run.
     """
     sc, master = prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every, overrides,
-                         interrupt=interrupt)
+                         overrides_source, interrupt)
     out_dir = Path(out_dir)
     fig_defs = sc.system.figures if figures else []
     csv_path, metrics_path = out_dir / "result.csv", out_dir / "metrics.json"

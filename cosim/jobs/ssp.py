@@ -11,6 +11,8 @@ import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+from fmpy.ssp.ssd import Parameter, ParameterSet
+
 from ..engine.master import Master
 from ..reporting.results import atomic_file
 
@@ -106,7 +108,6 @@ def fmpy_parameter_set(master: Master):
     FMPy's `simulate_ssp` ignores the parameter bindings of the .ssd and takes them this way;
     it cannot set String variables, so those are returned apart.
     """
-    from fmpy.ssp.ssd import Parameter, ParameterSet
 
     ps, left_out = ParameterSet(name="scenario"), []
     for comp in master.system.components:

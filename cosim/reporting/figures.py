@@ -118,7 +118,7 @@ def write_figures(result: RunResult, figures: list[dict], out_dir: Path | str, t
     """
     if not figures:
         return []  # and matplotlib, slow to import, is not needed
-    import matplotlib
+    import matplotlib  # heavy: imported on use
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

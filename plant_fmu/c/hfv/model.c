@@ -1,4 +1,4 @@
-/* HFV plant: equations of shared/spec/hfv-plant.md. Everything specific to the
+/* HFV plant: equations of docs/model.md. Everything specific to the
  * vehicle is here; the FMI glue and the solver know nothing of it. */
 #include <math.h>
 #include <stdio.h>
