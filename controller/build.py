@@ -10,14 +10,17 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
 import tempfile
+import zipfile
 from pathlib import Path
 
 from fmpy import read_model_description
 
+from plant_fmu import __version__
 from plant_fmu.trim import linearize, trim
 from plant_fmu.variables import STATES
 
@@ -40,7 +43,7 @@ class ControllerBuildError(RuntimeError):
 
 def laws_digest() -> str:
     """Hash of the law modules and FMU scripts: names the bundled package and stamps builds."""
-    h = hashlib.sha256()
+    h = hashlib.sha256(__version__.encode())  # the version is in every FMU's generationTool
     for path in [*(HERE / m for m in LAW_MODULES), *sorted(FMU_SCRIPTS.glob("*.py")), Path(__file__)]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
@@ -114,9 +117,21 @@ def _build_here(script_name: str, out: Path, extra_files: dict[str, str] | None 
         finally:
             sys.path.remove(str(stage))
         partial = out.with_suffix(".fmu.part")
-        shutil.copyfile(built, partial)
+        _stamp_generation_tool(Path(built), partial)
         os.replace(partial, out)
     return out
+
+
+def _stamp_generation_tool(built: Path, dest: Path) -> None:
+    """Copy an FMU, its modelDescription's generationTool saying which hfv-cosim built it (with what)."""
+    with zipfile.ZipFile(built) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as out:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(rb'generationTool="([^"]*)"',
+                              lambda m: b'generationTool="hfv-cosim %s (%s)"' % (__version__.encode(), m.group(1)),
+                              data, count=1)
+            out.writestr(item, data)
 
 
 def _stamped(out: Path, key: str, make) -> Path:

@@ -17,8 +17,9 @@ from controller.build import ControllerBuildError
 from plant_fmu.build import BuildError, build, ensure_built
 from plant_fmu.trim import PlantError, TrimError, trim
 
+from . import __version__
 from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER
-from .config.scenario import PROJECT_SCENARIOS, load_scenario, load_system
+from .config.scenario import EXAMPLES, PROJECT_SCENARIOS, is_scenario, load_scenario, load_system, scenario_dirs
 from .engine.interrupt import INTERRUPT, Interrupted
 from .engine.master import ConfigError
 from .jobs.bench import main as bench_main
@@ -29,6 +30,7 @@ from .jobs.gate import cases, write_junit
 from .jobs.run import prepare, run_scenario
 from .jobs.ssp import export_ssp
 from .reporting.progress import ProgressBar
+from .reporting.results import probe_outputs
 
 EXIT_OK, EXIT_ENDED_EARLY, EXIT_USAGE, EXIT_BUG = 0, 1, 2, 3
 
@@ -329,6 +331,41 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    """List the scenarios a name finds (./scenarios first, then the bundled ones) and the bundled files."""
+    print("Scenarios (hfv-cosim run --scenario NAME):")
+    seen = set()
+    for d in scenario_dirs():
+        for f in sorted(d.glob("*.toml")) if d.is_dir() else []:
+            if f.stem in seen or not is_scenario(f):
+                continue
+            seen.add(f.stem)
+            sc = load_scenario(str(f))
+            print(f"  {f.stem:<16} {sc.description[:90]}")
+            print(f"  {'':<16} {f}")
+    print(f"Bundled system file, uncertainty set and the PID example: {PROJECT_SCENARIOS}, {EXAMPLES}")
+    print("Copy them for editing with: hfv-cosim init DIR")
+    return EXIT_OK
+
+
+def cmd_init(args: argparse.Namespace) -> int:
+    """Copy the bundled scenarios, system file, uncertainty set and PID example into DIR for editing."""
+    dest = Path(args.dir)
+    files = {dest / "scenarios" / f.name: f for f in sorted(PROJECT_SCENARIOS.glob("*.toml"))}
+    files.update({dest / f.name: f for f in sorted(EXAMPLES.glob("*.py"))})
+    taken = [str(p) for p in files if p.exists()]
+    if taken and not args.force:
+        raise CliError(f"{taken[0]} exists already (--force overwrites)")
+    probe_outputs(list(files))
+    for target, source in files.items():
+        target.write_text(source.read_text())
+    print(f"wrote {len(files)} files into {dest}:")
+    for target in files:
+        print(f"  {target}")
+    print(f"Next: cd {dest} && hfv-cosim run   (names such as 'nominal' now find ./scenarios first)")
+    return EXIT_OK
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
 
     return bench_main(args)
@@ -343,6 +380,7 @@ def _add_build_dir(p: argparse.ArgumentParser) -> None:
 
 def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="hfv-cosim", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"hfv-cosim {__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
 
@@ -433,6 +471,14 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeat", type=POSITIVE_INT, default=3, help="repetitions, the best is reported (default 3)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("scenarios", help="list the scenarios a name finds and the bundled files")
+    p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("init", help="copy the bundled scenarios, system file, uncertainty set and PID example")
+    p.add_argument("dir", help="the directory to write them into")
+    p.add_argument("--force", action="store_true", help="overwrite files that exist")
+    p.set_defaults(func=cmd_init)
 
     p = sub.add_parser("build", help="build HfvPlant.fmu (native FMI 2.0, CS and ME)")
     p.add_argument("--out", default=str(DEFAULT_BUILD_DIR), help=f"output directory (default: {DEFAULT_BUILD_DIR})")
