@@ -24,6 +24,7 @@ from plant_fmu import __version__
 from plant_fmu.trim import linearize, trim
 from plant_fmu.variables import STATES
 
+from .contract import CONTRACT_INPUTS
 from .lqr import design
 from .nbc_params import nbc_parameter_fields
 
@@ -149,6 +150,18 @@ def build_reference(out_dir: Path | str) -> Path:
     return _stamped(out, laws_digest(), lambda: _build("hfv_reference_fmu.py", out))
 
 
+def trim_inputs(point) -> dict[str, float]:
+    """Start values of the controller contract's inputs: level flight at the trim point, the references on it.
+
+    An importer that steps a controller before connecting it (FMPy's simulate_ssp, a tool's
+    preview) then feeds it a flying vehicle, not V = 0.
+    """
+    values = {"V": point.V, "h": point.h, "gamma": 0.0, "theta": point.alpha, "Q": 0.0, "V_ref": point.V,
+              "V_ref_dot": 0.0, "h_ref": point.h, "h_ref_dot": 0.0, "h_ref_ddot": 0.0}
+    assert set(values) == set(CONTRACT_INPUTS)
+    return values
+
+
 def lqr_design(plant_fmu: Path | str) -> dict:
     """Trim, linearize and design the LQR gains from the plant FMU: the parameters the FMU bakes in."""
 
@@ -157,7 +170,7 @@ def lqr_design(plant_fmu: Path | str) -> dict:
     a, b = linearize(plant_fmu, point)
     gains = design(a, b, STATES)
     return {"gains": gains, "Phi_trim": point.Phi, "delta_e_trim": point.delta_e,
-            "theta_trim": point.alpha, "V_trim": point.V, "h_trim": point.h}
+            "theta_trim": point.alpha, "V_trim": point.V, "h_trim": point.h, "input_starts": trim_inputs(point)}
 
 
 def _build_from_plant(fmu_name: str, script: str, baked_file: str, defaults, out_dir, plant_fmu) -> Path:
@@ -182,7 +195,8 @@ def sacd_defaults(plant_fmu: Path | str) -> dict:
     point = trim(plant_fmu)
     _, b = linearize(plant_fmu, point)
     return {"Phi_trim": point.Phi, "delta_e_trim": point.delta_e,
-            "b_V": float(b[STATES.index("V"), 0]), "b_Q": float(b[STATES.index("Q"), 1])}
+            "b_V": float(b[STATES.index("V"), 0]), "b_Q": float(b[STATES.index("Q"), 1]),
+            "input_starts": trim_inputs(point)}
 
 
 def build_sacd(out_dir: Path | str, plant_fmu: Path | str) -> Path:
@@ -197,7 +211,7 @@ def nbc_defaults(plant_fmu: Path | str) -> dict:
 
     start = {v.name: float(v.start) for v in read_model_description(str(plant_fmu)).modelVariables
              if v.start is not None}
-    own = {name for name, *_ in nbc_parameter_fields()}
+    own = {name for name, *_ in nbc_parameter_fields()} | {"input_starts"}
     defaults = {k: v for k, v in sacd_defaults(plant_fmu).items() if k in own}
     defaults.update({k: start[k] for k in ("Phi_min", "Phi_max", "delta_e_min", "delta_e_max")})
     return defaults

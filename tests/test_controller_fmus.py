@@ -138,3 +138,28 @@ def test_a_relative_build_directory_is_the_callers(tmp_path, monkeypatch):
     fmu = build_reference("rel/fmus")
     assert fmu == __import__("pathlib").Path("rel/fmus/HfvReference.fmu")
     assert (tmp_path / "rel" / "fmus" / "HfvReference.fmu").is_file()
+
+
+@pytest.mark.parametrize("name", ["sacd_fmu", "lqr_fmu"])
+def test_controller_inputs_start_at_the_trim_and_parameters_at_their_baked_values(name, request):
+    fmu = request.getfixturevalue(name)
+    md = read_model_description(str(fmu))
+    start = {v.name: float(v.start) for v in md.modelVariables if v.start is not None and v.type == "Real"}
+    assert start["V"] == start["V_ref"] == pytest.approx(7700.0) and start["h"] == start["h_ref"] == 85000.0
+    assert start["theta"] == pytest.approx(math.radians(1.645904), rel=1e-6) and start["gamma"] == start["Q"] == 0
+    baked = json.loads(next(zipfile.ZipFile(fmu).read(n) for n in zipfile.ZipFile(fmu).namelist()
+                            if n.startswith("resources/") and n.endswith(".json")))
+    # pythonfmu writes start values with 16 significant digits; the FMU itself reads the baked file.
+    assert start["Phi_trim"] == pytest.approx(baked["Phi_trim"], rel=1e-15)
+    assert start["delta_e_trim"] == pytest.approx(baked["delta_e_trim"], rel=1e-15)
+
+
+@pytest.mark.parametrize("name", ["sacd_fmu", "lqr_fmu"])
+def test_a_controller_stepped_alone_from_its_start_values_flies_trim(name, request):
+    """What an importer that steps before it connects sees: no Discard at t = 0, the trim commands."""
+    from fmpy import simulate_fmu
+
+    fmu = request.getfixturevalue(name)
+    result = simulate_fmu(str(fmu), stop_time=0.01, output_interval=0.001, output=["Phi", "delta_e"])
+    assert result["Phi"][-1] == pytest.approx(0.26806, abs=1e-4)
+    assert result["delta_e"][-1] == pytest.approx(math.radians(12.543145), abs=1e-4)

@@ -40,8 +40,9 @@ def test_trim_and_effectiveness_come_from_the_plant(sacd_fmu, plant_fmu):
 
     md = read_model_description(str(sacd_fmu))
     start = {v.name: v.start for v in md.modelVariables}
-    for name, value in sacd_defaults(plant_fmu).items():
-        assert float(start[name]) == pytest.approx(value, rel=1e-14)
+    defaults = sacd_defaults(plant_fmu)
+    for name, value in [*defaults.pop("input_starts").items(), *defaults.items()]:
+        assert float(start[name]) == pytest.approx(value, rel=1e-14), name
     assert float(start["b_V"]) == pytest.approx(24.7, abs=0.05)
 
 

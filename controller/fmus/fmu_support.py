@@ -51,8 +51,9 @@ class LawSlave(Fmi2Slave):
         for name, kind, default, doc in self.fields():
             setattr(self, name, kind(baked.get(name, default)))
             self.register_variable(KINDS[kind](name, description=doc, **PARAMETER))
+        starts = baked.get("input_starts", {})  # the inputs' start values (controllers: the trim point)
         for name in self.inputs:
-            setattr(self, name, 0.0)
+            setattr(self, name, float(starts.get(name, 0.0)))
             self.register_variable(Real(name, causality=Fmi2Causality.input, description=self.descriptions.get(name)))
         for name, doc in [*((n, self.descriptions.get(n)) for n in self.outputs), *self.internals.items()]:
             setattr(self, name, 0.0)
