@@ -171,6 +171,16 @@ _LIMITS = [
     ("delta_e_max", "rad", 30 * DEG, "upper limit of the elevator deflection"),
 ]
 
+# The range the aerodynamic and propulsive curve fits were made for (docs/model.md, "Validity envelope"):
+# Mach 7-9 (at the speed of sound near 85,000 ft, 976.8 ft/s) and 70,000-100,000 ft. Outside it the FMU
+# goes on but says so: one fmi2Warning per excursion and the output fits_extrapolated.
+_FIT_RANGE = [
+    ("fit_V_min", "ft/s", 6838.0, "lowest velocity of the curve fits' range (Mach 7)"),
+    ("fit_V_max", "ft/s", 8791.0, "highest velocity of the curve fits' range (Mach 9)"),
+    ("fit_h_min", "ft", 70000.0, "lowest altitude of the curve fits' range"),
+    ("fit_h_max", "ft", 100000.0, "highest altitude of the curve fits' range"),
+]
+
 # Uncertainty that is off by default: actuator lags and sensor noise.
 _UNCERTAINTY = [
     ("tau_Phi", "s", 0.0, "time constant of the fuel-flow actuator lag (0: no lag)"),
@@ -192,6 +202,8 @@ _OUTPUTS = [
     ("M", "lbf.ft/ft", "pitching moment", _AERO),
     ("Phi_applied", None, "applied fuel equivalence ratio (saturated, after the lag)", ("Phi", "Phi_act")),
     ("delta_e_applied", "rad", "applied elevator deflection (saturated, after the lag)", ("delta_e", "delta_e_act")),
+    ("fits_extrapolated", None, "1 while V or h is outside the curve fits' range (fit_V_min ... fit_h_max), else 0",
+     ("V", "h")),
 ] + [(f"{s}_meas", u, f"measured {s}: the state plus the sensor noise (a fresh draw per time instant)", (s,))
      for s, u in (("V", "ft/s"), ("h", "ft"), ("gamma", "rad"), ("theta", "rad"), ("Q", "rad/s"))]
 
@@ -214,7 +226,7 @@ def _build_table() -> list[Variable]:
         table.append(Variable(f"{name}_init", "parameter", "fixed", unit,
                               f"initial {desc}" + (" (trim by default)" if name in _TRIMMED_STATES else ""),
                               start=_SEED_INITIAL[name], trimmed=name in _TRIMMED_STATES))
-    for name, unit, value, desc in _COEFFICIENTS + _LIMITS + _UNCERTAINTY:
+    for name, unit, value, desc in _COEFFICIENTS + _LIMITS + _FIT_RANGE + _UNCERTAINTY:
         table.append(Variable(name, "parameter", "fixed", unit, desc, start=value))
     table.append(Variable("noise_seed", "parameter", "fixed", None,
                           "seed of the sensor noise (an integer >= 0; one per run)", start=0, type="Integer"))

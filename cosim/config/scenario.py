@@ -68,6 +68,8 @@ class SystemFile:
     record: list[str]
     optional_record: list[str]
     figures: list[dict]
+    # 0/1 outputs whose time at 1 the metrics report as NAME_time: {name: 'fmu.var'}.
+    indicators: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -187,9 +189,12 @@ def load_system(path: Path | str) -> SystemFile:
         c.finish()
     cmt.finish()
     figures = check_figures(r.get("figures", list, [], expect="an array of tables ([[figures]])"), path)
+    it = r.table("indicators")
+    indicators = {name: it.get(name, str, expect="an 'fmu.variable' name") for name in it.data}
+    it.finish()
     r.finish()
     return SystemFile(path, description, fmus, order, connections, contracts, tracking, commands,
-                      record, optional_record, figures)
+                      record, optional_record, figures, indicators)
 
 
 def _pairs(table: "_Reader", path: Path, where: str) -> dict[str, tuple[float, float]]:
@@ -304,6 +309,7 @@ def to_system(scenario: Scenario, resolve: Callable[[str, str], Path],
         record += [t.signal, t.reference]
     for c in sysf.commands:
         record += [c.command, c.applied]
+    record += list(sysf.indicators.values())
     record = list(dict.fromkeys(record))
     return System(components=components, connections=sysf.connections, order=sysf.order or None,
                   contracts=sysf.contracts, record=record, optional_record=sysf.optional_record,

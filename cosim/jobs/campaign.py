@@ -259,6 +259,7 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
             "optional_record": system.optional_record,
             "tracking": [[t.name, t.signal, t.reference] for t in sc.system.tracking],
             "commands": [[c.name, c.command, c.applied] for c in sc.system.commands],
+            "indicators": sc.system.indicators,
             "start_time": sc.start_time, "stop_time": stop_time if stop_time is not None else sc.stop_time,
             "step": sc.step, "record_every": sc.record_every, "fmu_shas": shas, "timeout": timeout}
     tasks = []

@@ -35,7 +35,8 @@ def main() -> int:
         if os.getppid() != parent:
             orphaned.requested = True
 
-    stream = MetricsStream([Tracking(*t) for t in task["tracking"]], [Command(*c) for c in task["commands"]])
+    stream = MetricsStream([Tracking(*t) for t in task["tracking"]], [Command(*c) for c in task["commands"]],
+                           task.get("indicators", {}))
     try:
         result = Master(system).run(task["stop_time"], task["step"], task["scheme"], task["start_time"],
                                     task["record_every"], progress=watch_parent, interrupt=orphaned,

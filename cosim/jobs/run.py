@@ -95,7 +95,7 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     write_json(metrics_path, {"status": "running", "reason": f"the run had not ended; rows so far are in "
                                                              f"{csv_path.name}.part", **about})
     csv = CsvStream(csv_path)
-    stream = MetricsStream(sc.system.tracking, sc.system.commands)
+    stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
 
     def abort() -> None:  # a second Ctrl-C: what was flushed becomes result.csv
         csv.close()

@@ -89,11 +89,26 @@ class _CommandUse:
                 f"{name}_variation": self.variation, f"{name}_saturated_time": self.cut.total}
 
 
-class MetricsStream:
-    """A recording sink that accumulates the tracking and command metrics of the system file."""
+class _Indicator:
+    """The time a 0/1 signal spends at 1 (above one half)."""
 
-    def __init__(self, trackings, commands):
+    def __init__(self, name: str, i: int):
+        self.name, self.i = name, i
+        self.time = _Trapezoid()
+
+    def add(self, t: np.ndarray, v: np.ndarray) -> None:
+        self.time.add(t, (v[:, self.i] > 0.5).astype(float))
+
+    def result(self, span: float, n: int) -> dict[str, float]:
+        return {f"{self.name}_time": self.time.total if n else math.nan}
+
+
+class MetricsStream:
+    """A recording sink that accumulates the tracking, command and indicator metrics of the system file."""
+
+    def __init__(self, trackings, commands, indicators: dict[str, str] | None = None):
         self.trackings, self.commands = list(trackings), list(commands)
+        self.indicators = dict(indicators or {})
         self._parts: list = []
         self.n = 0
         self.t_first = self.t_last = math.nan
@@ -102,6 +117,7 @@ class MetricsStream:
         col = {n: i for i, n in enumerate(names)}
         self._parts = [_Tracking(t.name, col[t.signal], col[t.reference]) for t in self.trackings]
         self._parts += [_CommandUse(c.name, col[c.command], col[c.applied]) for c in self.commands]
+        self._parts += [_Indicator(name, col[ref]) for name, ref in self.indicators.items()]
         self.n, self.t_first, self.t_last = 0, math.nan, math.nan
 
     def write(self, times: np.ndarray, values: np.ndarray) -> None:
@@ -143,9 +159,9 @@ def timing(result: RunResult) -> dict:
     }
 
 
-def run_metrics(result: RunResult, trackings, commands) -> dict:
+def run_metrics(result: RunResult, trackings, commands, indicators: dict[str, str] | None = None) -> dict:
     """The metrics of a finished result, from its series (every row, unless the series was thinned)."""
-    stream = MetricsStream(trackings, commands)
+    stream = MetricsStream(trackings, commands, indicators)
     stream.begin(result.names)
     stream.write(result.time, result.values)
     return stream.metrics(result)

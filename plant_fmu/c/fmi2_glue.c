@@ -38,6 +38,7 @@ typedef struct {
     MachineState state;
     int terminated;
     int stale; /* calculated variables need recomputing */
+    int extrapolating; /* the state is outside the model's fit range (warned once per excursion) */
     double time;
     double lastSuccessfulTime;
     double r[NR];
@@ -260,6 +261,19 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
     return fmi2OK;
 }
 
+/* One fmi2Warning when the state leaves the range the model's fits were made for; quiet inside it. */
+static fmi2Status fit_warning(Instance *inst, const char *fname)
+{
+    if (model_check_fit(inst->d.r, inst->reason)) {
+        if (inst->d.extrapolating) return fmi2OK;
+        inst->d.extrapolating = 1;
+        log_message(inst, fmi2Warning, "%s: t = %.9g s: %s", fname, inst->d.time, inst->reason);
+        return fmi2Warning;
+    }
+    inst->d.extrapolating = 0;
+    return fmi2OK;
+}
+
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     Instance *inst = enter(c, "fmi2ExitInitializationMode", InitializationMode);
@@ -274,7 +288,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
         return fail(inst, "fmi2ExitInitializationMode: initial state outside the envelope: %s", inst->reason);
     inst->d.state = inst->type == fmi2CoSimulation ? StepComplete : EventMode;
     inst->d.lastSuccessfulTime = inst->d.time;
-    return fmi2OK;
+    inst->d.extrapolating = 0;
+    return fit_warning(inst, "fmi2ExitInitializationMode");
 }
 
 fmi2Status fmi2Terminate(fmi2Component c)
@@ -555,7 +570,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     inst->d.time = t_end;
     inst->d.lastSuccessfulTime = t_end;
     inst->d.stale = 1;
-    return fmi2OK;
+    return fit_warning(inst, "fmi2DoStep");
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c)
@@ -678,7 +693,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
         log_message(inst, fmi2Discard, "the vehicle left its envelope at t = %.9g s: %s", inst->d.time, inst->reason);
     }
     *terminateSimulation = inst->d.terminated ? fmi2True : fmi2False;
-    return fmi2OK;
+    return inst->d.terminated ? fmi2OK : fit_warning(inst, "fmi2CompletedIntegratorStep");
 }
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)

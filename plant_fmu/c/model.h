@@ -52,6 +52,10 @@ int model_check_parameters(const double *r, char reason[MODEL_REASON_SIZE]);
 /* 0 if the state x lies inside the model's validity envelope; otherwise nonzero and a reason. */
 int model_check_state(const double *r, const double *x, char reason[MODEL_REASON_SIZE]);
 
+/* 0 if the state in r lies inside the range the model's curve fits were made for; otherwise
+ * nonzero and a reason naming the variable and the range (the model is then extrapolated). */
+int model_check_fit(const double *r, char reason[MODEL_REASON_SIZE]);
+
 /* Derivatives dx at state x, with parameters and inputs from r. Nonzero with a
  * reason if x is outside the envelope or a derivative is not finite. */
 int model_derivatives(const double *r, const double *x, double *dx, char reason[MODEL_REASON_SIZE]);

@@ -148,6 +148,17 @@ int model_check_state(const double *r, const double *x, char reason[MODEL_REASON
     return 0;
 }
 
+int model_check_fit(const double *r, char reason[MODEL_REASON_SIZE])
+{
+    REQUIRE(r[vr_V] >= P(fit_V_min) && r[vr_V] <= P(fit_V_max),
+            "V = %.6g ft/s is outside the curve fits' range %.6g .. %.6g ft/s: the model is extrapolated",
+            r[vr_V], P(fit_V_min), P(fit_V_max));
+    REQUIRE(r[vr_h] >= P(fit_h_min) && r[vr_h] <= P(fit_h_max),
+            "h = %.6g ft is outside the curve fits' range %.6g .. %.6g ft: the model is extrapolated",
+            r[vr_h], P(fit_h_min), P(fit_h_max));
+    return 0;
+}
+
 int model_derivatives(const double *r, const double *x, double *dx, char reason[MODEL_REASON_SIZE])
 {
     Aero a;
@@ -190,4 +201,8 @@ void model_outputs(double *r, double time)
     r[vr_M] = a.M;
     r[vr_Phi_applied] = a.Phi;
     r[vr_delta_e_applied] = a.delta_e;
+    {
+        char unused[MODEL_REASON_SIZE];
+        r[vr_fits_extrapolated] = model_check_fit(r, unused) ? 1.0 : 0.0;
+    }
 }
