@@ -233,7 +233,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if INTERRUPT.requested:
         print("hfv-cosim: compare interrupted; the table holds what had finished", file=sys.stderr)
         return EXIT_ENDED_EARLY
-    return EXIT_OK
+    return EXIT_ENDED_EARLY if failed else EXIT_OK  # a run that ended early is in its row, and in the exit code
 
 
 def cmd_check_controller(args: argparse.Namespace) -> int:
@@ -516,9 +516,13 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     INTERRUPT.install()
     try:
-        return args.func(args)
+        code = args.func(args)
+        if INTERRUPT.requested and code == EXIT_OK:  # a command that had no earlier point to stop at
+            print("hfv-cosim: interrupted", file=sys.stderr)
+            return EXIT_ENDED_EARLY
+        return code
     except (Interrupted, KeyboardInterrupt) as exc:
-        print(f"hfv-cosim: {exc or 'interrupted'}", file=sys.stderr)
+        print(f"hfv-cosim: {str(exc) or 'interrupted'}", file=sys.stderr)
         return EXIT_ENDED_EARLY
     except (CliError, ConfigError, ControllerBuildError, BuildError, TrimError, PlantError, KeyError, ValueError,
             OSError) as exc:

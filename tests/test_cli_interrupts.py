@@ -82,13 +82,18 @@ def test_ctrl_c_while_the_fmus_are_built_stops_cleanly_and_leaves_no_broken_fmu(
     assert not [p for p in build.iterdir() if p.name.endswith((".part", ".tmp"))]
 
 
-def test_ctrl_c_during_instantiation_or_before_the_first_step(scratch):
+def test_ctrl_c_during_instantiation_stops_before_anything_is_simulated(scratch, tmp_path):
     cwd, env = scratch
-    proc = start(cwd, env, *LONG, "--controller", "sacd")
-    wait_for(lambda: (cwd / "out" / "metrics.json").exists(), proc=proc)  # written just before instantiation
+    unpacked = tmp_path / "tmp"  # FMUs are unpacked here just before each is instantiated
+    unpacked.mkdir()
+    proc = start(cwd, dict(env, TMPDIR=str(unpacked)), *LONG, "--controller", "sacd")
+    wait_for(lambda: any(unpacked.iterdir()), proc=proc)
     proc.send_signal(signal.SIGINT)
-    finish(proc)
+    _, err = finish(proc)
+    assert "nothing was simulated" in err
     assert status(cwd / "out") == "interrupted"
+    assert not list((cwd / "out").glob("result.csv*"))
+    assert list(unpacked.iterdir()) == []  # every unpacked FMU removed at exit
 
 
 def test_ctrl_c_at_the_first_steps_keeps_what_was_recorded(scratch):
@@ -132,8 +137,10 @@ def test_a_second_ctrl_c_aborts_at_once_and_leaves_readable_files(scratch):
     proc = start(cwd, env, *LONG)
     wait_for(lambda: lines(cwd / "out" / "result.csv.part") > 200, proc=proc)
     proc.send_signal(signal.SIGINT)
+    time.sleep(0.2)  # two signals at once may reach the handler as one
     proc.send_signal(signal.SIGINT)
     _, err = finish(proc)
+    assert "aborted by a second Ctrl-C" in err
     assert status(cwd / "out") == "interrupted"
     assert read_result(cwd / "out" / "result.csv").shape[0] > 100
 

@@ -30,9 +30,9 @@ def comparison(build_dir, test_fmu, tmp_path_factory):
     return code, out, rows
 
 
-def test_every_controller_has_a_row_in_order(comparison):
+def test_every_controller_has_a_row_in_order_and_the_failed_runs_make_the_exit_code_1(comparison):
     code, _, rows = comparison
-    assert code == 0
+    assert code == 1  # a crashed and a discarded run: the comparison is written, the exit code says so
     assert list(rows) == ["sacd", "nbc", "CrashingController", "lqr", "DiscardingController"]
 
 

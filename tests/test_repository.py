@@ -81,7 +81,9 @@ LAYERS = {
     "cosim.reporting": {"plant_fmu", "cosim.engine"},
     "cosim.config": {"plant_fmu", "controller", "cosim.engine", "cosim.reporting"},
     "cosim.jobs": {"plant_fmu", "controller", "cosim.engine", "cosim.reporting", "cosim.config"},
-    "cosim.cli": {"plant_fmu", "controller", "cosim.engine", "cosim.reporting", "cosim.config", "cosim.jobs"},
+    "cosim.cli": {"plant_fmu", "controller", "cosim.engine", "cosim.reporting", "cosim.config", "cosim.jobs",
+                  "cosim"},
+    "cosim": {"plant_fmu", "cosim.cli"},  # the package itself (its version) and `python -m cosim`
 }
 # Imported inside a function, on use, because they are heavy or optional (each such line says why).
 LOCAL_IMPORTS_ALLOWED = ("matplotlib", "dask", "distributed", "libcosimpy", "fmpy.ssp.simulation", "numpy",

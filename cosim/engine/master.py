@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import shutil
 import time
 from contextlib import contextmanager
 from ctypes import c_double, c_int
@@ -233,6 +234,12 @@ class Master:
         self._check_contracts()
         self.record = self._check_record()
 
+    def remove_unpacked(self) -> None:
+        """Delete every unpacked FMU folder now: for a process about to end at once (a second Ctrl-C)."""
+        for f in self.fmus.values():
+            if f.unzip_dir:
+                shutil.rmtree(f.unzip_dir, ignore_errors=True)
+
     def _fmu(self, name: str, where: str) -> _Loaded:
         if name not in self.fmus:
             raise ConfigError(f"{where}: no FMU named '{name}' (the system has {', '.join(self.fmus)})")
@@ -341,7 +348,19 @@ class Master:
             n_steps += 1  # a shorter last step lands exactly on stop_time
         else:
             last_step = step
-        intr = interrupt or Interrupt()
+        # The master owns SIGINT while FMUs run: a KeyboardInterrupt inside a Python FMU's code would make it
+        # fail (Fatal). Callers that own it already (the command line) pass their Interrupt.
+        own = interrupt is None
+        intr = Interrupt().install() if own else interrupt
+        try:
+            return self._run(stop_time, step, scheme, start_time, record_every, progress, sinks, keep_rows, intr,
+                             n_steps, last_step)
+        finally:
+            if own:
+                intr.uninstall()
+
+    def _run(self, stop_time, step, scheme, start_time, record_every, progress, sinks, keep_rows, intr, n_steps,
+             last_step) -> RunResult:
         wall0 = time.perf_counter()
         keeper = SeriesKeeper(keep_rows)
         sinks = [keeper, *sinks]
@@ -351,7 +370,7 @@ class Master:
             block = _Block(BLOCK_ROWS, plan.width, sinks)
             _record(plan.probes, block, start_time)
             status, reason, done = "ok", "", 0
-            chunk = max(1, min(n_steps // 100, 5000))
+            chunk = max(1, min(n_steps // 100, 500))  # the flush and progress checks come between chunks
             loop0 = time.perf_counter()
             try:
                 k = 0

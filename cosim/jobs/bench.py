@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from ..config import catalog
+from ..engine.interrupt import INTERRUPT
 from ..reporting.results import CsvStream
 from .run import prepare
 from .ssp import export_ssp, fmpy_parameter_set
@@ -46,7 +47,7 @@ def _floor(master, seconds: float, step: float) -> float:
 def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None = None) -> float:
 
     sinks = [CsvStream(csv_dir / "result.csv")] if csv_dir else []
-    r = master.run(seconds, step, scheme, record_every=10, sinks=sinks)
+    r = master.run(seconds, step, scheme, record_every=10, sinks=sinks, interrupt=INTERRUPT)
     for sink in sinks:
         sink.finish()
     if r.status != "ok":
@@ -99,6 +100,7 @@ def measure(scenario: str = "nominal", controller: str | None = None, seconds: f
         failures: dict[str, str] = {}
         for _ in range(repeat):
             for name, fn in contenders.items():
+                INTERRUPT.check("during the benchmark")
                 if name in failures:
                     continue
                 try:

@@ -61,6 +61,8 @@ def _run_one(label: str, controller: str, scenario: str, out_dir: Path, extra: l
              build_dir: str, interrupt: Interrupt) -> Entry:
     if interrupt.requested:
         return Entry(label, controller, out_dir, {"status": "interrupted", "reason": "not started (Ctrl-C)"}, 1)
+    for stale in (out_dir / "metrics.json", out_dir / "result.csv", out_dir / "result.csv.part"):
+        stale.unlink(missing_ok=True)  # a child that dies early must not leave the last compare's files tabled
     cmd = [sys.executable, "-m", "cosim.cli", "run", "--scenario", scenario, "--controller", controller,
            "--out", str(out_dir), "--build-dir", build_dir, *extra]
     child = run_child(cmd, timeout=timeout, env=dict(os.environ, HFV_COSIM_BUILD_DIR=build_dir),

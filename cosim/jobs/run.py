@@ -97,12 +97,16 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     csv = CsvStream(csv_path)
     stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
 
-    def abort() -> None:  # a second Ctrl-C: what was flushed becomes result.csv
+    def abort() -> None:  # a second Ctrl-C: what was flushed becomes result.csv; nothing is left in $TMPDIR
         csv.close()
         if csv.part.exists():
             csv.part.replace(csv_path)
-        write_json(metrics_path, {"status": "interrupted", "reason": "aborted by a second Ctrl-C; result.csv "
-                                                                     "holds the rows written until then", **about})
+        if not metrics_written:
+            write_json(metrics_path, {"status": "interrupted", "reason": "aborted by a second Ctrl-C; result.csv "
+                                                                         "holds the rows written until then", **about})
+        master.remove_unpacked()
+
+    metrics_written = False
 
     interrupt.on_abort(abort)
     try:
@@ -112,13 +116,15 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     except BaseException as exc:  # nothing was simulated (a refused FMU, Ctrl-C before the first step)
         status = "interrupted" if isinstance(exc, (Interrupted, KeyboardInterrupt)) else "error"
         write_json(metrics_path, {"status": status, "reason": str(exc).strip().split("\n")[0], **about})
+        interrupt.forget(abort)
         raise
     finally:
-        interrupt.forget(abort)
         csv.close()
     metrics = stream.metrics(result)
     metrics.update(about, log=result.log[-50:])
     files.append(write_json(metrics_path, metrics))
+    metrics_written = True
+    interrupt.forget(abort)
     # The figures of an interrupted run are drawn too; a Ctrl-C while they are drawn skips the rest.
     pressed = interrupt.presses
     files += write_figures(result, fig_defs, out_dir, title=f"{sc.name}, {sc.controller}, {sc.scheme}, "

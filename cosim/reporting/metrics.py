@@ -41,7 +41,8 @@ class _Tracking:
 
     def add(self, t: np.ndarray, v: np.ndarray) -> None:
         e = v[:, self.i] - v[:, self.j]
-        self.lo, self.hi = min(self.lo, float(np.min(e))), max(self.hi, float(np.max(e)))
+        # np.minimum/np.maximum keep a NaN (a refused record): a gate on NaN fails, as it must.
+        self.lo, self.hi = float(np.minimum(self.lo, np.min(e))), float(np.maximum(self.hi, np.max(e)))
         self.final = float(e[-1])
         self.iae.add(t, np.abs(e))
         self.ise.add(t, e * e)
@@ -73,7 +74,7 @@ class _CommandUse:
         u, ua = v[:, self.i], v[:, self.j]
         if self.first is None:
             self.first = float(u[0])
-        self.lo, self.hi = min(self.lo, float(np.min(u))), max(self.hi, float(np.max(u)))
+        self.lo, self.hi = float(np.minimum(self.lo, np.min(u))), float(np.maximum(self.hi, np.max(u)))
         seq = u if self.prev is None else np.concatenate([[self.prev], u])
         self.variation += float(np.sum(np.abs(np.diff(seq))))
         self.prev = float(u[-1])
