@@ -328,6 +328,21 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     return fmi2OK;
 }
 
+/* Nonzero (after reporting why) unless vr is a variable of this type that may be set now. */
+static int not_settable(Instance *inst, const char *fname, fmi2ValueReference vr, VariableType type, int before_start)
+{
+    const VariableInfo *v;
+    if (vr >= NR || model_variables[vr].type != type)
+        return fail(inst, "%s: unknown value reference %u", fname, (unsigned)vr) != fmi2OK;
+    v = &model_variables[vr];
+    if (v->causality == CAUSALITY_OUTPUT || v->causality == CAUSALITY_LOCAL)
+        return fail(inst, "%s: %s is calculated by the FMU and cannot be set", fname, v->name) != fmi2OK;
+    if (v->variability == VARIABILITY_FIXED && !before_start)
+        return fail(inst, "%s: %s is a fixed parameter and cannot be set in state %s", fname, v->name,
+                    state_name(inst->d.state)) != fmi2OK;
+    return 0;
+}
+
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
     size_t i;
@@ -339,16 +354,9 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     if (nvr > 0 && (!vr || !value)) return fail(inst, "fmi2SetReal: NULL array");
     /* Check all, then apply all: a rejected call changes nothing. */
     for (i = 0; i < nvr; i++) {
-        const VariableInfo *v;
-        if (vr[i] >= NR || model_variables[vr[i]].type != TYPE_REAL)
-            return fail(inst, "fmi2SetReal: unknown value reference %u", (unsigned)vr[i]);
-        v = &model_variables[vr[i]];
-        if (v->causality == CAUSALITY_OUTPUT || v->causality == CAUSALITY_LOCAL)
-            return fail(inst, "fmi2SetReal: %s is calculated by the FMU and cannot be set", v->name);
-        if (v->variability == VARIABILITY_FIXED && !before_start)
-            return fail(inst, "fmi2SetReal: %s is a fixed parameter and cannot be set in state %s",
-                        v->name, state_name(inst->d.state));
-        if (!isfinite(value[i])) return fail(inst, "fmi2SetReal: value %g for %s is not finite", value[i], v->name);
+        if (not_settable(inst, "fmi2SetReal", vr[i], TYPE_REAL, before_start)) return fmi2Error;
+        if (!isfinite(value[i]))
+            return fail(inst, "fmi2SetReal: value %g for %s is not finite", value[i], model_variables[vr[i]].name);
     }
     for (i = 0; i < nvr; i++) inst->d.r[vr[i]] = value[i];
     if (before_start) model_initial_states(inst->d.r);
@@ -378,16 +386,8 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!inst) return fmi2Error;
     before_start = (inst->d.state & (Instantiated | InitializationMode)) != 0;
     if (nvr > 0 && (!vr || !value)) return fail(inst, "fmi2SetInteger: NULL array");
-    for (i = 0; i < nvr; i++) {
-        const VariableInfo *v;
-        if (vr[i] >= NR || model_variables[vr[i]].type != TYPE_INTEGER)
-            return fail(inst, "fmi2SetInteger: unknown value reference %u", (unsigned)vr[i]);
-        v = &model_variables[vr[i]];
-        /* Every Integer variable is a fixed parameter (variables.py checks it). */
-        if (!before_start)
-            return fail(inst, "fmi2SetInteger: %s is a fixed parameter and cannot be set in state %s",
-                        v->name, state_name(inst->d.state));
-    }
+    for (i = 0; i < nvr; i++)
+        if (not_settable(inst, "fmi2SetInteger", vr[i], TYPE_INTEGER, before_start)) return fmi2Error;
     for (i = 0; i < nvr; i++) inst->d.r[vr[i]] = (double)value[i];
     inst->d.stale = 1;
     return fmi2OK;
