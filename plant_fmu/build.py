@@ -26,7 +26,9 @@ from .variables import MODEL_NAME, VARIABLES, Variable, with_starts
 C_DIR = Path(__file__).parent / "c"
 MODEL_DIR = C_DIR / "hfv"
 DEFAULT_OUT = Path("build") / "fmus"
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-fvisibility=hidden",
+# -std=c99 already turns floating-point contraction off in GCC (-std=gnu99 would not); it is said
+# explicitly so that no target fuses multiply-adds: the same bits on x86_64, aarch64 and win64.
+CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-fvisibility=hidden",
           "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)

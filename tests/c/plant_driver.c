@@ -70,6 +70,9 @@ static void cosimulation(void)
         EXPECT(fmi2GetReal(c, all, n_real, values), fmi2OK);
         if (k == 1000) EXPECT(fmi2GetFMUstate(c, &state), fmi2OK);
     }
+    printf("cs:");
+    for (i = 0; i < n_real; i++) printf(" %.17g", values[i]);
+    printf("\n");
     EXPECT(fmi2DoStep(c, 2.0, 0.0025, fmi2True), fmi2OK); /* partial sub-step */
     EXPECT(fmi2SetFMUstate(c, state), fmi2OK);
     EXPECT(fmi2SerializedFMUstateSize(c, state, &size), fmi2OK);
@@ -131,6 +134,9 @@ static void model_exchange(void)
         t += h;
         EXPECT(fmi2CompletedIntegratorStep(c, fmi2True, &enter, &terminate), fmi2OK);
     }
+    printf("me:");
+    for (i = 0; i < MODEL_N_STATES; i++) printf(" %.17g", x[i]);
+    printf("\n");
     x[vr_V] = -1;
     EXPECT(fmi2SetContinuousStates(c, x, MODEL_N_STATES), fmi2OK);
     EXPECT(fmi2GetDerivatives(c, dx, MODEL_N_STATES), fmi2Discard);

@@ -1,0 +1,100 @@
+"""The plant's sources on other targets: win64 (mingw, run under wine) and aarch64 (run under qemu).
+
+The C importer of tests/c/plant_driver.c, linked with the sources shipped in the built FMU
+and the project's own flags, runs the co-simulation and model-exchange sequences and prints
+the states it reached with 17 digits; every target must print the same bits as x86_64 Linux.
+A target whose Debian packages are missing is skipped with the package named.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from plant_fmu.build import CFLAGS, shipped_sources
+
+DRIVER = Path(__file__).parent / "c" / "plant_driver.c"
+PORTABLE = [f for f in CFLAGS if f not in ("-fPIC", "-fvisibility=hidden")]
+WINE = shutil.which("wine64") or shutil.which("wine") or next(
+    (p for p in ("/usr/lib/wine/wine64", "/usr/lib/wine/wine") if Path(p).exists()), None)
+QEMU = shutil.which("qemu-aarch64-static")
+
+
+def _compile(cc: str, sources: list[Path], include: Path, exe: Path, extra: list[str] = ()) -> None:
+    proc = subprocess.run([cc, *PORTABLE, *extra, "-I", str(include), "-o", str(exe), str(DRIVER),
+                           *map(str, sources), "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+
+
+def _numbers(out: str) -> dict[str, str]:
+    return {line.split(":")[0]: line for line in out.splitlines() if re.match(r"^(cs|me):", line)}
+
+
+@pytest.fixture(scope="module")
+def sources(plant_fmu, tmp_path_factory):
+    work = tmp_path_factory.mktemp("cross")
+    return work, shipped_sources(plant_fmu, work / "sources")
+
+
+@pytest.fixture(scope="module")
+def native(sources):
+    work, files = sources
+    exe = work / "driver-x86_64"
+    _compile("gcc", files, work / "sources", exe)
+    proc = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    numbers = _numbers(proc.stdout)
+    assert set(numbers) == {"cs", "me"}
+    return numbers
+
+
+def test_win64_build_runs_under_wine_and_equals_the_linux_numbers(sources, native):
+    if not shutil.which("x86_64-w64-mingw32-gcc"):
+        pytest.skip("x86_64-w64-mingw32-gcc missing (Debian package gcc-mingw-w64-x86-64)")
+    if WINE is None:
+        pytest.skip("wine missing (Debian package wine64)")
+    work, files = sources
+    exe = work / "driver.exe"
+    _compile("x86_64-w64-mingw32-gcc", files, work / "sources", exe)
+    proc = subprocess.run([WINE, str(exe)], capture_output=True, text=True, timeout=300,
+                          env={"WINEDEBUG": "-all", "WINEPREFIX": str(work / "wine"), "PATH": "/usr/bin:/bin",
+                               "HOME": str(work)})
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert _numbers(proc.stdout) == native
+
+
+def test_aarch64_build_runs_under_qemu_and_equals_the_x86_64_numbers(sources, native):
+    if not shutil.which("aarch64-linux-gnu-gcc"):
+        pytest.skip("aarch64-linux-gnu-gcc missing (Debian package gcc-aarch64-linux-gnu)")
+    if QEMU is None:
+        pytest.skip("qemu-aarch64-static missing (Debian package qemu-user-static)")
+    work, files = sources
+    exe = work / "driver-aarch64"
+    _compile("aarch64-linux-gnu-gcc", files, work / "sources", exe)
+    proc = subprocess.run([QEMU, "-L", "/usr/aarch64-linux-gnu", str(exe)], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert _numbers(proc.stdout) == native
+
+
+def test_the_win64_dll_exports_every_fmi2_function_and_imports_only_the_c_runtime(sources, tmp_path):
+    if not shutil.which("x86_64-w64-mingw32-gcc"):
+        pytest.skip("x86_64-w64-mingw32-gcc missing (Debian package gcc-mingw-w64-x86-64)")
+    work, files = sources
+    dll = tmp_path / "HfvPlant.dll"
+    proc = subprocess.run(["x86_64-w64-mingw32-gcc", *PORTABLE, "-shared", "-I", str(work / "sources"), "-o",
+                           str(dll), *map(str, files), "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    dump = subprocess.run(["x86_64-w64-mingw32-objdump", "-p", str(dll)], capture_output=True, text=True).stdout
+    table = dump[dump.index("[Ordinal/Name Pointer] Table"):].split("\n\n")[0]
+    exported = set(re.findall(r"\[\s*\d+\]\s+(fmi2\w+)", table))
+    declared = set(re.findall(r"FMI2_Export\s+\w+\s+(fmi2\w+)\s*;", (work / "sources" / "fmi2Functions.h")
+                              .read_text()))
+    assert len(exported) == 44 and exported == declared
+    assert set(re.findall(r"\[\s*\d+\]\s+(\w+)", table)) == exported  # nothing but the FMI functions
+    imports = {m.lower() for m in re.findall(r"DLL Name: (\S+)", dump)}
+    assert imports <= {"kernel32.dll", "msvcrt.dll"}, imports
