@@ -52,33 +52,32 @@ def native(sources):
     return numbers
 
 
-def test_win64_build_runs_under_wine_and_equals_the_linux_numbers(sources, native):
-    if not shutil.which("x86_64-w64-mingw32-gcc"):
-        pytest.skip("x86_64-w64-mingw32-gcc missing (Debian package gcc-mingw-w64-x86-64)")
-    if WINE is None:
-        pytest.skip("wine missing (Debian package wine64)")
+def _cross(sources, cc: str, cc_package: str, runner: list[str | None], runner_package: str, exe_name: str,
+           env: dict | None = None) -> dict[str, str]:
+    """The driver built with a cross-compiler and run by an emulator: its printed states."""
+    if not shutil.which(cc):
+        pytest.skip(f"{cc} missing (Debian package {cc_package})")
+    if runner[0] is None:
+        pytest.skip(f"no emulator to run it (Debian package {runner_package})")
     work, files = sources
-    exe = work / "driver.exe"
-    _compile("x86_64-w64-mingw32-gcc", files, work / "sources", exe)
-    proc = subprocess.run([WINE, str(exe)], capture_output=True, text=True, timeout=300,
-                          env={"WINEDEBUG": "-all", "WINEPREFIX": str(work / "wine"), "PATH": "/usr/bin:/bin",
-                               "HOME": str(work)})
+    exe = work / exe_name
+    _compile(cc, files, work / "sources", exe)
+    proc = subprocess.run([*runner, str(exe)], capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert _numbers(proc.stdout) == native
+    return _numbers(proc.stdout)
+
+
+def test_win64_build_runs_under_wine_and_equals_the_linux_numbers(sources, native):
+    work = sources[0]
+    env = {"WINEDEBUG": "-all", "WINEPREFIX": str(work / "wine"), "PATH": "/usr/bin:/bin", "HOME": str(work)}
+    assert _cross(sources, "x86_64-w64-mingw32-gcc", "gcc-mingw-w64-x86-64", [WINE], "wine64", "driver.exe",
+                  env) == native
 
 
 def test_aarch64_build_runs_under_qemu_and_equals_the_x86_64_numbers(sources, native):
-    if not shutil.which("aarch64-linux-gnu-gcc"):
-        pytest.skip("aarch64-linux-gnu-gcc missing (Debian package gcc-aarch64-linux-gnu)")
-    if QEMU is None:
-        pytest.skip("qemu-aarch64-static missing (Debian package qemu-user-static)")
-    work, files = sources
-    exe = work / "driver-aarch64"
-    _compile("aarch64-linux-gnu-gcc", files, work / "sources", exe)
-    proc = subprocess.run([QEMU, "-L", "/usr/aarch64-linux-gnu", str(exe)], capture_output=True, text=True,
-                          timeout=300)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert _numbers(proc.stdout) == native
+    runner = [QEMU, "-L", "/usr/aarch64-linux-gnu"] if QEMU else [None]
+    assert _cross(sources, "aarch64-linux-gnu-gcc", "gcc-aarch64-linux-gnu", runner, "qemu-user-static",
+                  "driver-aarch64") == native
 
 
 def test_the_win64_dll_exports_every_fmi2_function_and_imports_only_the_c_runtime(sources, tmp_path):
