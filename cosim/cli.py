@@ -101,7 +101,8 @@ def _plant_fmu(args: argparse.Namespace) -> Path:
 def cmd_build(args: argparse.Namespace) -> int:
 
 
-    fmu = build(args.out)
+    platforms = [p.strip() for p in args.platforms.split(",") if p.strip()] if args.platforms else None
+    fmu = build(args.out, platforms)
     digest = hashlib.sha256(fmu.read_bytes()).hexdigest()
     print(f"built {fmu}  sha256 {digest}")
     return 0
@@ -482,6 +483,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("build", help="build HfvPlant.fmu (native FMI 2.0, CS and ME)")
     p.add_argument("--out", default=str(DEFAULT_BUILD_DIR), help=f"output directory (default: {DEFAULT_BUILD_DIR})")
+    p.add_argument("--platforms", help="comma-separated: linux64, win64 (default: every platform whose compiler "
+                   "is installed; linux64 always)")
     p.set_defaults(func=cmd_build)
 
     p = sub.add_parser("trim", help="level-flight trim from the plant FMU's own derivatives")

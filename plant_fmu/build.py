@@ -31,6 +31,14 @@ DEFAULT_OUT = Path("build") / "fmus"
 CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-fvisibility=hidden",
           "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+# FMI 2.0 platforms: the compiler, the library suffix, the Debian package that provides the compiler, and
+# flags (no PE timestamp, no image base hashed from the temporary path, no symbols: byte-reproducible).
+PLATFORMS = {
+    "linux64": (os.environ.get("CC", "gcc"), ".so", "gcc", []),
+    "win64": ("x86_64-w64-mingw32-gcc", ".dll", "gcc-mingw-w64-x86-64",
+              ["-Wl,--no-insert-timestamp", "-Wl,--disable-auto-image-base", "-s"]),
+}
+NATIVE = "linux64"
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 
@@ -64,12 +72,22 @@ def write_sources(dest: Path, variables: tuple[Variable, ...] = VARIABLES) -> li
     return [dest / f for f in codegen.GENERIC_SOURCES + codegen.MODEL_SOURCES]
 
 
-def compile_shared(sources: list[Path], output: Path, extra_flags: list[str] | None = None) -> None:
-    """Compile the sources into a shared library with the project's warning flags."""
-    cc = os.environ.get("CC", "gcc")
+def available_platforms() -> list[str]:
+    """The platforms whose compiler is on this machine (the native one always first)."""
+    return [NATIVE] + [p for p, (cc, *_) in PLATFORMS.items() if p != NATIVE and shutil.which(cc)]
+
+
+def compile_shared(sources: list[Path], output: Path, extra_flags: list[str] | None = None,
+                   platform: str = NATIVE) -> None:
+    """Compile the sources into a shared library for a platform with the project's warning flags."""
+    cc, _, package, flags = PLATFORMS[platform]
     if shutil.which(cc) is None:
-        raise BuildError(f"C compiler '{cc}' not found (set CC or install gcc)")
-    cmd = [cc, *CFLAGS, *(extra_flags or []), "-shared", "-I", str(sources[0].parent),
+        raise BuildError(f"{platform}: C compiler '{cc}' not found (Debian package {package})")
+    if platform != NATIVE:  # -fPIC and ELF visibility mean nothing to the PE linker (and -Werror would object)
+        flags = [f for f in CFLAGS if f not in ("-fPIC", "-fvisibility=hidden")] + flags
+    else:
+        flags = [*CFLAGS, *flags]
+    cmd = [cc, *flags, *(extra_flags or []), "-shared", "-I", str(sources[0].parent),
            "-o", str(output), *map(str, sources), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, start_new_session=True)  # Ctrl-C: finish, then stop
     if proc.returncode != 0:
@@ -91,17 +109,19 @@ def _zip(fmu: Path, files: dict[str, Path | str]) -> None:
     os.replace(tmp, fmu)
 
 
-def _package(variables: tuple[Variable, ...], fmu: Path, work: Path) -> None:
+def _package(variables: tuple[Variable, ...], fmu: Path, work: Path, platforms: list[str] = (NATIVE,)) -> None:
     src = work / "sources"
     if src.exists():
         shutil.rmtree(src)
     sources = write_sources(src, variables)
-    binary = work / f"{MODEL_NAME}.so"
-    compile_shared(sources, binary)
     files: dict[str, Path | str] = {
         "modelDescription.xml": codegen.model_description(variables, codegen.guid_for(variables)),
-        f"binaries/linux64/{MODEL_NAME}.so": binary,
     }
+    for platform in platforms:
+        binary = work / platform / f"{MODEL_NAME}{PLATFORMS[platform][1]}"
+        binary.parent.mkdir(exist_ok=True)
+        compile_shared(sources, binary, platform=platform)
+        files[f"binaries/{platform}/{binary.name}"] = binary
     for f in sorted(src.iterdir()):
         files[f"sources/{f.name}"] = f
     _zip(fmu, files)
@@ -131,8 +151,15 @@ def inputs_digest() -> str:
     return h.hexdigest()
 
 
-def build(out_dir: Path | str = DEFAULT_OUT) -> Path:
-    """Build HfvPlant.fmu into out_dir (trimmed defaults) and return its path."""
+def build(out_dir: Path | str = DEFAULT_OUT, platforms: list[str] | None = None) -> Path:
+    """Build HfvPlant.fmu into out_dir (trimmed defaults) and return its path.
+
+    platforms: the binaries to carry (default: every platform whose compiler is here; the native one always).
+    """
+    unknown = [p for p in platforms or () if p not in PLATFORMS]
+    if unknown:
+        raise BuildError(f"unknown platform '{unknown[0]}' (known: {', '.join(PLATFORMS)})")
+    platforms = list(dict.fromkeys([NATIVE, *(platforms or available_platforms())]))
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -143,7 +170,7 @@ def build(out_dir: Path | str = DEFAULT_OUT) -> Path:
         _package(VARIABLES, provisional, work)
         seed = {v.name: v.start for v in VARIABLES}
         point = trim(provisional, V=seed["V_init"], h=seed["h_init"])
-        _package(with_starts(point.start_values()), fmu, work)
+        _package(with_starts(point.start_values()), fmu, work, platforms)
     (out_dir / f".{MODEL_NAME}.digest").write_text(inputs_digest())
     return fmu
 

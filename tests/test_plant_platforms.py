@@ -11,6 +11,7 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -97,3 +98,25 @@ def test_the_win64_dll_exports_every_fmi2_function_and_imports_only_the_c_runtim
     assert set(re.findall(r"\[\s*\d+\]\s+(\w+)", table)) == exported  # nothing but the FMI functions
     imports = {m.lower() for m in re.findall(r"DLL Name: (\S+)", dump)}
     assert imports <= {"kernel32.dll", "msvcrt.dll"}, imports
+
+
+def test_the_built_fmu_carries_every_platform_whose_compiler_is_here_byte_reproducibly(tmp_path):
+    from plant_fmu.build import available_platforms, build
+
+    if "win64" not in available_platforms():
+        pytest.skip("x86_64-w64-mingw32-gcc missing (Debian package gcc-mingw-w64-x86-64)")
+    a, b = build(tmp_path / "a"), build(tmp_path / "b", platforms=["win64", "linux64"])
+    names = zipfile.ZipFile(a).namelist()
+    assert "binaries/linux64/HfvPlant.so" in names and "binaries/win64/HfvPlant.dll" in names
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_a_missing_cross_compiler_is_one_error_naming_its_debian_package(monkeypatch, tmp_path):
+    import plant_fmu.build as builder
+
+    monkeypatch.setitem(builder.PLATFORMS, "win64", ("no-such-mingw-gcc", ".dll", "gcc-mingw-w64-x86-64", []))
+    with pytest.raises(builder.BuildError, match=r"win64: C compiler 'no-such-mingw-gcc' not found "
+                                                 r"\(Debian package gcc-mingw-w64-x86-64\)"):
+        builder.build(tmp_path, platforms=["win64"])
+    with pytest.raises(builder.BuildError, match="unknown platform 'mac'"):
+        builder.build(tmp_path, platforms=["mac"])
