@@ -87,13 +87,10 @@ def check_recorded(figures: list[dict], recorded: list[str], source: Path | str)
                               "(add it to record, or mark the figure optional = true)")
 
 
-def _panel_series(result: RunResult, panel: dict, where: str):
-    """(label, values) pairs one panel draws."""
+def _panel_series(result: RunResult, panel: dict):
+    """(label, values) pairs one panel (checked by check_figures) draws."""
     scale = float(panel.get("scale", 1.0))
-    kinds = [k for k in ("series", "error", "iae") if k in panel]
-    if len(kinds) != 1:
-        raise ConfigError(f"{where}: a panel needs exactly one of series, error, iae")
-    kind = kinds[0]
+    kind = next(k for k in PANEL_KINDS if k in panel)
     refs = panel[kind]
     missing = [r for r in refs if r not in result.names]
     if missing:
@@ -131,8 +128,8 @@ def write_figures(result: RunResult, figures: list[dict], out_dir: Path | str, t
         where = f"figures[{i}] ({fig_def.get('file', '?')})"
         panels = fig_def.get("panels", [])
         drawn = []
-        for j, panel in enumerate(panels):
-            series, missing = _panel_series(result, panel, f"{where} panel {j}")
+        for panel in panels:
+            series, missing = _panel_series(result, panel)
             if missing:
                 if fig_def.get("optional"):
                     drawn = None
