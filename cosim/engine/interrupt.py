@@ -30,7 +30,8 @@ class Interrupted(Exception):
 class Interrupt:
     """The SIGINT flag of one command (a no-op unless installed)."""
 
-    def __init__(self) -> None:
+    def __init__(self, quiet: bool = False) -> None:
+        self.quiet = quiet  # a supervised child's: its parent has said it already
         self.requested = False
         self.presses = 0
         self._on_request: list[Callable[[], None]] = []
@@ -72,9 +73,10 @@ class Interrupt:
         self.presses += 1
         if not self.requested:
             self.requested = True
-            sys.stderr.write("\nhfv-cosim: Ctrl-C: stopping at the next communication point "
-                             "(press it again to abort at once)\n")
-            sys.stderr.flush()
+            if not self.quiet:
+                sys.stderr.write("\nhfv-cosim: Ctrl-C: stopping at the next communication point "
+                                 "(press it again to abort at once)\n")
+                sys.stderr.flush()
             for fn in list(self._on_request):
                 fn()
             return
@@ -83,8 +85,9 @@ class Interrupt:
                 fn()
             except Exception:  # an abort leaves what it can
                 pass
-        sys.stderr.write("hfv-cosim: aborted by a second Ctrl-C; partial files are kept\n")
-        sys.stderr.flush()
+        if not self.quiet:
+            sys.stderr.write("hfv-cosim: aborted by a second Ctrl-C; partial files are kept\n")
+            sys.stderr.flush()
         os._exit(1)
 
 

@@ -34,12 +34,13 @@ from plant_fmu.fmi2_ctypes import (
     LastSuccessfulTime,
     LogCapture,
     Terminated,
-    archive_problem,
+    fmu_problem,
     bind,
 )
 from plant_fmu import fmi2_ctypes, fmi3_ctypes
 from plant_fmu.fmi3_ctypes import bind as fmi3_bind
 
+from .beacon import ENDING, INITIALIZING, STEPPING, Beacon
 from .fmu_library import release_python_state, remove_unpacked, unload
 from .interrupt import Interrupt
 from .recording import BLOCK_ROWS, FLUSH_SECONDS, SeriesKeeper, Sink
@@ -121,6 +122,24 @@ _FMI2_TYPE = {"Float64": "Real", "Int32": "Integer"}
 # The platform folder of this machine's binary, by FMI version.
 NATIVE_PLATFORMS = {2: fmi2_ctypes.NATIVE_PLATFORM, 3: fmi3_ctypes.NATIVE_PLATFORM}
 FMI_VERSIONS = {"2.0": 2, "3.0": 3}
+# The calls the master makes into an FMU, by key, and their names in each FMI version (for the beacon).
+CALL_NAMES = {
+    "load": ("loading its binary", "loading its binary"),
+    "instantiate": ("fmi2Instantiate", "fmi3InstantiateCoSimulation"),
+    "setDebugLogging": ("fmi2SetDebugLogging", "fmi3SetDebugLogging"),
+    "setupExperiment": ("fmi2SetupExperiment", "(no fmi3SetupExperiment)"),
+    "setReal": ("fmi2SetReal", "fmi3SetFloat64"),
+    "setInteger": ("fmi2SetInteger", "fmi3SetInt32"),
+    "setBoolean": ("fmi2SetBoolean", "fmi3SetBoolean"),
+    "setString": ("fmi2SetString", "fmi3SetString"),
+    "enterInitializationMode": ("fmi2EnterInitializationMode", "fmi3EnterInitializationMode"),
+    "getReal": ("fmi2GetReal", "fmi3GetFloat64"),
+    "exitInitializationMode": ("fmi2ExitInitializationMode", "fmi3ExitInitializationMode"),
+    "doStep": ("fmi2DoStep", "fmi3DoStep"),
+    "terminate": ("fmi2Terminate", "fmi3Terminate"),
+    "freeInstance": ("fmi2FreeInstance", "fmi3FreeInstance"),
+    "release": ("finalizePythonInterpreter", "finalizePythonInterpreter"),
+}
 
 
 def type_of(v) -> str:
@@ -140,7 +159,7 @@ class _Loaded:
         where = f"{source}: FMU '{comp.name}'"
         if not self.path.is_file():
             raise ConfigError(f"{where}: file not found: {self.path}")
-        problem = archive_problem(self.path)
+        problem = fmu_problem(self.path)
         if problem:
             raise ConfigError(f"{where}: {self.path}: {problem}")
         try:
@@ -160,6 +179,12 @@ class _Loaded:
         self.library: Path | None = None
         self.lib: ctypes.CDLL | None = None
         self.log = LogCapture()
+        self.codes: dict[str, int] = {}  # beacon code of each call (Master._declare_calls)
+        self.slots = Beacon.private().slots
+
+    def mark(self, call: str) -> None:
+        """Say in the beacon that `call` (a CALL_NAMES key) is in progress in this FMU."""
+        self.slots[1] = self.codes[call]
 
     def var(self, name: str, where: str, causality: tuple[str, ...], role: str):
         v = self.vars.get(name)
@@ -179,10 +204,12 @@ class _Loaded:
         if not self.library.exists():
             raise ConfigError(f"FMU '{self.name}' ({self.path.name}) has no {platform} binary")
         cls = FMU2Slave if self.version == 2 else FMU3Slave
+        self.mark("load")
         slave = cls(guid=self.md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident, instanceName=self.name)
         self.lib = ctypes.CDLL(str(self.library))  # same library, our own signatures and reference
         # Log what the FMU reports about warnings and failures, not its debug chatter.
         status_categories = [c.name for c in self.md.logCategories if c.name.startswith("logStatus")]
+        self.mark("instantiate")
         try:
             if self.version == 2:
                 slave.instantiate(callbacks=self.log.callbacks, loggingOn=bool(status_categories))
@@ -194,9 +221,11 @@ class _Loaded:
                               f"{self.message() or exc}") from None
         self.slave = slave
         if status_categories:
+            self.mark("setDebugLogging")
             self.slave.setDebugLogging(True, status_categories)
         self.start, self.stop = start, stop
         if self.version == 2:
+            self.mark("setupExperiment")
             self.slave.setupExperiment(startTime=start, stopTime=stop)
         self.handle = self.slave.component
         if self.version == 2:
@@ -219,22 +248,36 @@ class _Loaded:
         self.do_step = lambda h, t, dt, no_set: step(h, t, dt, no_set, *out)
 
     def enter_initialization(self) -> None:
+        self.mark("enterInitializationMode")
         if self.version == 2:
             self.slave.enterInitializationMode()
         else:
             self.slave.enterInitializationMode(startTime=self.start, stopTime=self.stop)
 
     def setter(self, v) -> Callable:
-        """FMPy's setter of a variable's type."""
+        """FMPy's setter of a variable's type (marked in the beacon when called)."""
         names = {"Real": ("setReal", "setFloat64"), "Integer": ("setInteger", "setInt32"),
                  "Boolean": ("setBoolean", "setBoolean"), "String": ("setString", "setString")}
-        return getattr(self.slave, names[type_of(v)][self.version - 2])
+        key = names[type_of(v)][0]
+        fn = getattr(self.slave, names[type_of(v)][self.version - 2])
+
+        def set_value(vrs, values):
+            self.mark(key)
+            return fn(vrs, values)
+
+        return set_value
 
     def get_reals(self, vrs: list[int]) -> list[float]:
+        self.mark("getReal")
         return list((self.slave.getReal if self.version == 2 else self.slave.getFloat64)(vrs))
 
     def set_reals(self, vrs: list[int], values: list[float]) -> None:
+        self.mark("setReal")
         (self.slave.setReal if self.version == 2 else self.slave.setFloat64)(vrs, values)
+
+    def exit_initialization(self) -> None:
+        self.mark("exitInitializationMode")
+        self.slave.exitInitializationMode()
 
     def discard_detail(self, call: str) -> tuple[bool, float]:
         """After a Discard of `call`: whether the FMU terminated, and its last successful time (NaN: unknown)."""
@@ -262,10 +305,12 @@ class _Loaded:
 
         if self.slave is not None:
             if self.initialized:
+                self.mark("terminate")
                 try:
                     self.slave.terminate()
                 except (FMICallException, OSError):
                     pass  # an FMU in the error or terminated state: freeing it is all that is left
+            self.mark("freeInstance")
             if getattr(self.slave, "component", None):
                 self.slave.freeInstance()  # also drops FMPy's reference to the library
             else:
@@ -273,9 +318,11 @@ class _Loaded:
             self.slave = None
             self.initialized = False
         if self.lib is not None:
+            self.mark("release")
             release_python_state(self.lib)
             unload(self.lib)
             self.lib = None
+        self.slots[1] = 0
         remove_unpacked(self.unzip_dir, self.library)
         self.unzip_dir = None
 
@@ -298,6 +345,17 @@ class Master:
         self.connections = self._check_connections()
         self._check_contracts()
         self.record = self._check_record()
+        self.calls = self._declare_calls()
+
+    def _declare_calls(self) -> list[tuple[str, str]]:
+        """The (FMU, FMI call) pairs the beacon's codes stand for; gives each FMU its codes."""
+        table = []
+        for name in self.order:
+            f = self.fmus[name]
+            for key, names in CALL_NAMES.items():
+                table.append((name, names[f.version - 2]))
+                f.codes[key] = len(table)
+        return table
 
     def remove_unpacked(self) -> None:
         """Delete every unpacked FMU folder now: for a process about to end at once (a second Ctrl-C)."""
@@ -377,23 +435,25 @@ class Master:
                 raise ConfigError(f"{where}: '{ref}' is {var.type}; only Real (Float64) variables are recorded")
             record.append((c, v))
         for ref in self.system.optional_record:
-            c, v = _split(ref, f"{self.system.source}: optional record")
-            f = self.fmus.get(c)
-            if f and v in f.vars and type_of(f.vars[v]) == "Real" and (c, v) not in record:
+            where = f"{self.system.source}: optional record"
+            c, v = _split(ref, where)
+            f = self._fmu(c, f"{where} '{ref}'")  # optional is the variable, not the FMU
+            if v in f.vars and type_of(f.vars[v]) == "Real" and (c, v) not in record:
                 record.append((c, v))
         return record
 
     def run(self, stop_time: float, step: float, scheme: str = "gauss-seidel", start_time: float = 0.0,
             record_every: int = 1, progress: Callable[[float, float], None] | None = None,
             sinks: Sequence[Sink] = (), keep_rows: int | None = None,
-            interrupt: Interrupt | None = None) -> RunResult:
+            interrupt: Interrupt | None = None, beacon: Beacon | None = None) -> RunResult:
         """Initialize every FMU, step the system from start_time to stop_time and return what was recorded.
 
         Every recorded row goes to the sinks as the run goes (in blocks, at least once a
         second) and to the returned series, which keeps at most `keep_rows` rows (thinned
         evenly beyond that; None: all). A Discard, an Error, Ctrl-C or `interrupt` ends the
         run early; the result then holds everything up to the last complete communication
-        point, and why it ended.
+        point, and why it ended. `beacon`: where the FMU and call in progress are written for
+        a supervising process (cosim/engine/supervisor.py); None: memory of this process.
         """
         if scheme not in SCHEMES:
             raise ConfigError(f"scheme '{scheme}' is not one of {', '.join(SCHEMES)}")
@@ -419,21 +479,22 @@ class Master:
         intr = Interrupt().install() if own else interrupt
         try:
             return self._run(stop_time, step, scheme, start_time, record_every, progress, sinks, keep_rows, intr,
-                             n_steps, last_step)
+                             n_steps, last_step, beacon or Beacon.private())
         finally:
             if own:
                 intr.uninstall()
 
     def _run(self, stop_time, step, scheme, start_time, record_every, progress, sinks, keep_rows, intr, n_steps,
-             last_step) -> RunResult:
+             last_step, beacon: Beacon) -> RunResult:
         wall0 = time.perf_counter()
         keeper = SeriesKeeper(keep_rows)
         sinks = [keeper, *sinks]
-        with self.session(start_time, stop_time, intr) as plan:
+        with self.session(start_time, stop_time, intr, beacon) as plan:
             for sink in sinks:
                 sink.begin(plan.names)
-            block = _Block(BLOCK_ROWS, plan.width, sinks)
-            _record(plan.probes, block, start_time)
+            block = _Block(BLOCK_ROWS, plan.width, sinks, beacon)
+            _record(plan.probes, block, start_time, beacon.slots)
+            beacon.phase(STEPPING, start_time)
             status, reason, done = "ok", "", 0
             chunk = max(1, min(n_steps // 100, 500))  # the flush and progress checks come between chunks
             loop0 = time.perf_counter()
@@ -442,15 +503,16 @@ class Master:
                 while k < n_steps:
                     k_end = min(n_steps, k + chunk)
                     failure, done = self._steps(plan, scheme, k, k_end, start_time, step, n_steps, last_step,
-                                                record_every, block, intr)
+                                                record_every, block, intr, beacon)
                     if failure:
                         status, reason = failure
                         if status == "interrupted" and done % record_every:
                             # Stopped between two steps: every FMU is at this point, so it is recorded too.
-                            _record(plan.probes, block, start_time + done * step)
+                            _record(plan.probes, block, start_time + done * step, beacon.slots)
                         break
                     if done == n_steps and done % record_every:
-                        _record(plan.probes, block, stop_time)
+                        _record(plan.probes, block, stop_time, beacon.slots)
+                    beacon.slots[1] = 0
                     block.flush_if_due()
                     k = k_end
                     if progress:
@@ -458,8 +520,9 @@ class Master:
             except KeyboardInterrupt:
                 status, reason = "interrupted", "interrupted by the user"
             loop_time = time.perf_counter() - loop0
-            block.flush()
             end_time = stop_time if done == n_steps and status == "ok" else start_time + done * step
+            beacon.phase(ENDING, end_time)
+            block.flush()
         times, values = keeper.series()
         return RunResult(names=plan.names, time=times, values=values, status=status, reason=reason, steps=done,
                          start_time=start_time, end_time=end_time, stop_time=stop_time, step=step,
@@ -467,12 +530,19 @@ class Master:
                          recorded=keeper.seen, kept_every=keeper.stride)
 
     @contextmanager
-    def session(self, start_time: float, stop_time: float, interrupt: Interrupt | None = None) -> Iterator["Plan"]:
+    def session(self, start_time: float, stop_time: float, interrupt: Interrupt | None = None,
+                beacon: Beacon | None = None) -> Iterator["Plan"]:
         """Every FMU instantiated and initialized, and the plan of one macro step; everything freed on exit.
 
-        `run` steps through it; a benchmark may unroll the plan's calls itself.
+        `run` steps through it; a benchmark may unroll the plan's calls itself. Every FMI call
+        is marked in `beacon` before it is made.
         """
         fmus = [self.fmus[n] for n in self.order]
+        beacon = beacon or Beacon.private()
+        beacon.declare(self.calls)
+        for f in fmus:
+            f.slots = beacon.slots
+        beacon.phase(INITIALIZING, start_time)
         plan = None
         try:
             self._initialize(fmus, start_time, stop_time, interrupt)
@@ -481,6 +551,8 @@ class Master:
         finally:
             if plan is not None:
                 plan.log[:] = [f"{f.name}: {r}" for f in fmus for r in f.log.records if r.status >= 1]
+            if beacon.slots[3] != ENDING:
+                beacon.phase(ENDING)
             for f in fmus:
                 f.close()
 
@@ -504,7 +576,7 @@ class Master:
             f.initialized = True
         self._propagate(call)
         for f in fmus:
-            call(f, "to exit initialization", f.slave.exitInitializationMode)
+            call(f, "to exit initialization", f.exit_initialization)
         self._propagate(call)
         if intr is not None:
             intr.check("before the first step")
@@ -541,52 +613,62 @@ class Master:
                 src = self.fmus[inputs[i][0]]
                 exchanges.append(Exchange(src, src.get_real, src.handle,
                                           buf([src.vars[c[1]].valueReference for c in inputs[i:j]], np.uint32),
-                                          j - i, in_values + 8 * i))
+                                          j - i, in_values + 8 * i, src.codes["getReal"]))
                 i = j
-            stages.append(Stage(f, exchanges, f.set_real, f.do_step, f.handle, in_vrs, len(inputs), in_values))
+            stages.append(Stage(f, exchanges, f.set_real, f.do_step, f.handle, in_vrs, len(inputs), in_values,
+                                f.codes["setReal"], f.codes["doStep"]))
         probes = []
         col = 0
         for f in fmus:
             vrs = [f.vars[v].valueReference for c, v in self.record if c == f.name]
             if vrs:
-                probes.append(Probe(f, f.get_real, f.handle, buf(vrs, np.uint32), len(vrs), col))
+                probes.append(Probe(f, f.get_real, f.handle, buf(vrs, np.uint32), len(vrs), col, f.codes["getReal"]))
                 col += len(vrs)
         # Columns come out grouped by FMU in the order of `fmus`; put the names in that order too.
         by_fmu = {f.name: [rv for rv in self.record if rv[0] == f.name] for f in fmus}
         self.record = [rv for f in fmus for rv in by_fmu[f.name]]
         return Plan(stages, probes, col, [f"{c}.{v}" for c, v in self.record], keep)
 
-    def _steps(self, plan: "Plan", scheme, k0, k1, t0, h, n_steps, last_step, every, block, intr):
+    def _steps(self, plan: "Plan", scheme, k0, k1, t0, h, n_steps, last_step, every, block, intr, beacon):
         """Macro steps k0..k1-1; returns (None, k1), or ((status, reason), k) for the step k that failed or
-        at which an interrupt was requested."""
+        at which an interrupt was requested.
+
+        Before every FMI call its code goes into the beacon (one store into memory), and the time
+        of each step's start: what a supervisor reports if the process dies in the call."""
         jacobi = scheme == "jacobi"
         stages, probes = plan.stages, plan.probes
+        mark, at = beacon.slots, beacon.reals
         for k in range(k0, k1):
             if intr.requested:
                 return ("interrupted", "interrupted by the user (Ctrl-C)"), k
             t = t0 + k * h
+            at[2] = t
             dt = h if k < n_steps - 1 else last_step
             if jacobi:
                 for st in stages:
                     for ex in st.exchanges:
+                        mark[1] = ex.code
                         s = ex.get_real(ex.handle, ex.vrs, ex.n, ex.dest)
                         if s > 1:
                             return self._failure(ex.source, s, ex.source.calls[0], t), k
             for st in stages:
                 if not jacobi:
                     for ex in st.exchanges:
+                        mark[1] = ex.code
                         s = ex.get_real(ex.handle, ex.vrs, ex.n, ex.dest)
                         if s > 1:
                             return self._failure(ex.source, s, ex.source.calls[0], t), k
                 if st.n_in:
+                    mark[1] = st.set_code
                     s = st.set_real(st.handle, st.in_vrs, st.n_in, st.in_values)
                     if s > 1:
                         return self._failure(st.fmu, s, st.fmu.calls[1], t), k
+                mark[1] = st.step_code
                 s = st.do_step(st.handle, t, dt, 1)
                 if s > 1:  # a Warning is in the FMU's log; the run goes on
                     return self._failure(st.fmu, s, st.fmu.calls[2], t), k
             if (k + 1) % every == 0:
-                _record(probes, block, t + dt)
+                _record(probes, block, t + dt, mark)
         return None, k1
 
     def _failure(self, f: _Loaded, status: int, call: str, t: float) -> tuple[str, str]:
@@ -613,6 +695,7 @@ class Exchange:
     vrs: int  # address of the source's value references
     n: int
     dest: int  # address in the destination's input values
+    code: int  # the beacon's code of this get call
 
 
 @dataclass(slots=True)
@@ -627,6 +710,8 @@ class Stage:
     in_vrs: int  # address of the input value references
     n_in: int
     in_values: int  # address of the input values
+    set_code: int  # the beacon's codes of its set and doStep calls
+    step_code: int
 
 
 @dataclass(slots=True)
@@ -639,6 +724,7 @@ class Probe:
     vrs: int
     n: int
     col: int
+    code: int  # the beacon's code of this get call
 
 
 @dataclass
@@ -653,26 +739,32 @@ class Plan:
     log: list[str] = field(default_factory=list)  # the FMUs' warnings and failures, once the session ends
 
 
-def _record(probes: list[Probe], block: "_Block", t: float) -> None:
-    """One row: every probe's values at time t into the block (NaN where an FMU refused)."""
+def _record(probes: list[Probe], block: "_Block", t: float, mark) -> None:
+    """One row: every probe's values at time t into the block (NaN where an FMU refused); each get call is
+    marked in the beacon's slots `mark` first."""
     row = block.row
     base = block.address + 8 * row * block.width
     for p in probes:
+        mark[1] = p.code
         if p.get_real(p.handle, p.vrs, p.n, base + 8 * p.col) > 1:
             block.values[row, p.col:p.col + p.n] = math.nan
     block.times[row] = t
     block.row = row + 1
+    block.count[5] = row + 1
     if block.row == block.size:
+        mark[1] = 0
         block.flush()
 
 
 class _Block:
-    """The rows recorded since the last hand-over to the sinks (a preallocated buffer)."""
+    """The rows recorded since the last hand-over to the sinks: a preallocated buffer in the beacon, where a
+    supervisor finds them if this process dies before they were handed on (else in private memory)."""
 
-    def __init__(self, size: int, width: int, sinks: list[Sink]):
+    def __init__(self, size: int, width: int, sinks: list[Sink], beacon: Beacon):
         self.size, self.width, self.sinks = size, width, sinks
-        self.values = np.zeros((size, width))
-        self.times = np.zeros(size)
+        self.count = beacon.slots  # slot 5: rows in the block, for the supervisor
+        arrays = beacon.block(size, width)
+        self.times, self.values = arrays if arrays is not None else (np.zeros(size), np.zeros((size, width)))
         self.address = self.values.ctypes.data
         self.row = 0
         self.last = time.perf_counter()
@@ -682,6 +774,7 @@ class _Block:
             for sink in self.sinks:
                 sink.write(self.times[:self.row], self.values[:self.row])
             self.row = 0
+            self.count[5] = 0
         self.last = time.perf_counter()
 
     def flush_if_due(self) -> None:

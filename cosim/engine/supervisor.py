@@ -1,0 +1,484 @@
+"""FMUs hosted in a process of their own, watched from outside: a crash, a hang or a leak is a finding.
+
+A supervised run forks a child that loads the FMUs and steps them; the parent only
+watches. It polls the child every `POLL_SECONDS` (its exit, its resident memory, the
+wall clock) and, through the child's beacon (cosim/engine/beacon.py), knows which FMU
+was in which FMI call at which communication point. When the child dies, the parent
+says how and where, in one line, and the caller keeps everything that was written:
+
+- a signal (SIGSEGV, SIGABRT, SIGBUS, SIGFPE, ...): status `crashed`;
+- `exit()` or `os._exit()` inside an FMU, whatever its status: `crashed` (a run that did
+  not deliver its result did not succeed);
+- the kernel's OOM killer (a SIGKILL nobody here sent, with the kernel's OOM counters
+  moved): `out of memory`;
+- resident memory above `Limits.max_memory_mb`: stopped, `out of memory`;
+- wall time above `Limits.timeout`: asked to stop at its next communication point,
+  stopped outright if it does not within `GRACE_SECONDS`, `timeout`.
+
+The child writes Python's own traceback (faulthandler) into the supervision folder when
+it crashes, or when the parent asks before stopping it, so the one line can also name
+the innermost Python frame (the line of a Python FMU's `do_step` that crashed or loops).
+
+A child started as a new program (a campaign's run) is watched the same way
+(`run_command`); it calls `child_setup` itself.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import faulthandler
+import math
+import os
+import pickle
+import re
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from .beacon import BEACON_FILE, DELIVERED, STEPPING, Beacon, Reading
+from .interrupt import Interrupt
+
+DIED = ("crashed", "timeout", "out of memory")  # the statuses of a process that did not end by itself
+DEFAULT_MAX_MEMORY_MB = 4096.0  # resident memory a simulation process may use unless told otherwise
+POLL_SECONDS = 0.01  # how often the parent looks at the child's exit, memory and clock
+GRACE_SECONDS = 2.0  # after its time is up, how long a child has to stop at its next communication point
+TRACEBACK = "traceback.txt"
+DELIVERY = "delivery.pickle"
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a supervised child may use: wall-clock seconds and resident megabytes (None: no limit)."""
+
+    timeout: float | None = None
+    max_memory_mb: float | None = None
+
+    def __post_init__(self) -> None:
+        for name, value in (("the time limit", self.timeout), ("the memory limit", self.max_memory_mb)):
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value}")
+
+
+@dataclass
+class Ending:
+    """How a supervised child ended when it did not deliver in time: what, where, and with which evidence."""
+
+    status: str  # one of DIED
+    cause: str  # 'the simulation process died of SIGSEGV (signal 11)', ...
+    reading: Reading  # where the master was (at the moment of the limit, for a timeout or a memory limit)
+    final: Reading | None = None  # where it was when the process ended (a moment after the limit's)
+    signal: int | None = None
+    exit_status: int | None = None
+    peak_memory_mb: float = math.nan
+    python_frame: str | None = None  # 'crashy.py:41 in do_step', from the child's faulthandler dump
+    traceback: str = ""
+    seconds: float = math.nan  # wall time of the child
+
+    def line(self) -> str:
+        """One line: where, what, and the innermost Python frame if an FMU's Python code was running."""
+        frame = f" (Python: {self.python_frame})" if self.python_frame else ""
+        return f"{self.reading.where()}: {self.cause}{frame}"
+
+    def last_point(self) -> float | None:
+        """The last communication point every FMU completed before the process ended (None: before the first)."""
+        return (self.final or self.reading).last_point()
+
+    def as_dict(self) -> dict:
+        """The facts for metrics.json."""
+        return {"status": self.status, "cause": self.cause, "fmu": self.reading.fmu, "call": self.reading.call,
+                "phase": self.reading.phase, "call_time": self.reading.time if self.reading.fmu else None,
+                "last_communication_point": self.last_point(), "signal": self.signal,
+                "signal_name": signal_name(self.signal) if self.signal else None, "exit_status": self.exit_status,
+                "peak_memory_mb": self.peak_memory_mb, "python_frame": self.python_frame,
+                "wall_time": self.seconds, "traceback": self.traceback[-4000:]}
+
+
+def signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
+
+
+@dataclass
+class Outcome:
+    """What a supervised child gave: the work's value if it delivered, and an Ending if it died or ran out of time
+    (a child that stopped at its next communication point after its time was up has both)."""
+
+    value: Any = None
+    ending: Ending | None = None
+    peak_memory_mb: float = math.nan
+
+
+class ChildFailed(Exception):
+    """The work raised in the child; the message holds its exception, the traceback is in `.traceback`."""
+
+    def __init__(self, message: str, traceback_text: str = ""):
+        super().__init__(message)
+        self.traceback = traceback_text
+
+
+def child_setup(folder: Path, parent: int | None = None) -> None:
+    """In a supervised child: die with the parent, be the first victim of the OOM killer, and write Python's
+    traceback into `folder` on a crash or when the parent sends SIGUSR1."""
+    _die_with(parent if parent is not None else os.getppid())
+    try:
+        with open("/proc/self/oom_score_adj", "w") as f:
+            f.write("1000")  # if memory runs out, this process goes, not its supervisor
+    except OSError:
+        pass
+    tb = open(folder / TRACEBACK, "w")  # kept open for the life of the process: faulthandler writes to its fd
+    faulthandler.enable(file=tb, all_threads=True)
+    faulthandler.register(signal.SIGUSR1, file=tb, all_threads=True, chain=False)
+
+
+def _die_with(parent: int) -> None:
+    """Linux: the kernel sends SIGKILL to this process when its parent dies (a parent killed with SIGKILL included)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+
+
+class Supervised:
+    """One supervised child: `start` it, `wait` for its Outcome; `kill` it at once (a second Ctrl-C); `close`
+    removes its folder (the FMUs it unpacked, its beacon and traceback)."""
+
+    def __init__(self, limits: Limits = Limits(), interrupt: Interrupt | None = None,
+                 progress: Callable[[float], None] | None = None, what: str = "the simulation process"):
+        """progress: called with the simulated time of every poll once the child steps."""
+        self.limits, self.interrupt, self.progress, self.what = limits, interrupt, progress, what
+        self.folder = Path(tempfile.mkdtemp(prefix="hfv-cosim-run-"))
+        self.pid: int | None = None
+        self.proc: subprocess.Popen | None = None
+        self.beacon: Beacon | None = None
+        self._killed_by_us = False
+
+    # -- starting ----------------------------------------------------------------------------------------------
+
+    def fork(self, work: Callable[[Beacon, Interrupt], Any]) -> "Supervised":
+        """Start `work(beacon, interrupt)` in a forked child; its return value is pickled back to this process.
+
+        The child has a process group of its own (a terminal's Ctrl-C reaches this process, which
+        passes it on), a fresh SIGINT flag, and unpacks FMUs into the supervision folder.
+        """
+        self.beacon = Beacon.shared()
+        parent = os.getpid()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # SIGINT waits while the child is made: a Ctrl-C then reaches the parent's flag or the child's new one,
+        # never the handler the child inherits and replaces.
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        pid = os.fork()
+        if pid == 0:  # the child
+            code = 1
+            try:
+                os.setpgid(0, 0)
+                child_setup(self.folder, parent)
+                (self.folder / "fmus").mkdir()
+                tempfile.tempdir = str(self.folder / "fmus")
+                code = self._deliver(work)
+            finally:
+                os._exit(code)  # nothing of the parent's exit handling runs twice
+        self.pid = pid
+        try:
+            os.setpgid(pid, pid)
+        except OSError:
+            pass  # the child did it first, or is gone already
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        self._watch_interrupt()
+        return self
+
+    def _deliver(self, work: Callable[[Beacon, Interrupt], Any]) -> int:
+        intr = Interrupt(quiet=True).install()
+        if self.interrupt is not None and self.interrupt.requested:  # a Ctrl-C before the fork
+            intr.requested = True
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        try:
+            payload: tuple = ("value", work(self.beacon, intr))
+        except BaseException as exc:
+            payload = ("raise", f"{type(exc).__name__}: {exc}", exc, traceback.format_exc())
+        target = self.folder / DELIVERY
+        part = target.with_suffix(".part")
+        try:
+            data = pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception:  # an exception that does not pickle: its text is enough
+            data = pickle.dumps(payload[:2] + (None,) + payload[3:] if payload[0] == "raise" else
+                                ("raise", "the result could not be passed back", None, traceback.format_exc()))
+        part.write_bytes(data)
+        os.replace(part, target)
+        self.beacon.phase(DELIVERED)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        return 0
+
+    def command(self, argv: list[str], input: str | None = None, env: dict[str, str] | None = None) -> "Supervised":
+        """Start a new program (it calls `child_setup(folder)` and opens the beacon in `folder`); its stdout and
+        stderr go to files in the folder (`output()`)."""
+        self.beacon = Beacon.create(self.folder / BEACON_FILE)
+        stdin = subprocess.PIPE if input is not None else subprocess.DEVNULL
+        with open(self.folder / "stdout", "w") as out, open(self.folder / "stderr", "w") as err:
+            self.proc = subprocess.Popen(argv, stdin=stdin, stdout=out, stderr=err, text=True, env=env,
+                                         start_new_session=True)
+        if input is not None:
+            try:
+                self.proc.stdin.write(input)
+                self.proc.stdin.close()
+            except BrokenPipeError:  # it died before reading its task: found by wait()
+                pass
+        self.pid = self.proc.pid
+        self._watch_interrupt()
+        return self
+
+    def output(self) -> tuple[str, str]:
+        """A started program's stdout and stderr (their last 64 kB)."""
+        return tuple(_tail(self.folder / name) for name in ("stdout", "stderr"))
+
+    def _watch_interrupt(self) -> None:
+        if self.interrupt is not None:
+            self.interrupt.on_request(self._forward)
+            if self.interrupt.requested:
+                self._forward()
+
+    def _forward(self) -> None:
+        self._signal(signal.SIGINT)
+
+    def _signal(self, sig: int) -> None:
+        if self.pid is not None:
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def kill(self) -> None:
+        """Stop the child and its process group now (SIGKILL)."""
+        if self.pid is not None:
+            self._killed_by_us = True
+            for kill in (os.killpg, os.kill):
+                try:
+                    kill(self.pid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+
+    # -- watching ----------------------------------------------------------------------------------------------
+
+    def wait(self) -> Outcome:
+        """Watch the child to its end; its delivered value and/or how it died. A work that raised is re-raised
+        here (as it was when it pickles, else as ChildFailed)."""
+        oom_before = _oom_kills()
+        t0 = time.monotonic()
+        deadline = t0 + self.limits.timeout if self.limits.timeout else math.inf
+        limit_kb = self.limits.max_memory_mb * 1024 if self.limits.max_memory_mb else math.inf
+        peak_kb = 0.0
+        stopping: Ending | None = None  # set when a limit was hit
+        grace_end = math.inf
+        pidfd = _pidfd(self.pid)
+        status = usage = None
+        interrupted = False
+        try:
+            while True:
+                try:
+                    if pidfd is not None:
+                        select.select([pidfd], [], [], POLL_SECONDS)
+                    else:
+                        time.sleep(POLL_SECONDS)
+                    done, status, usage = os.wait4(self.pid, os.WNOHANG)
+                    if done:
+                        break
+                    rss = _resident_kb(self.pid)
+                    peak_kb = max(peak_kb, rss)
+                    if self.progress is not None and self.beacon.slots[3] >= STEPPING:
+                        self.progress(self.beacon.reals[2])
+                except KeyboardInterrupt:  # a caller without an Interrupt of its own: the child stops as on Ctrl-C
+                    if interrupted:
+                        self.kill()
+                        raise
+                    interrupted = True
+                    self._forward()
+                    continue
+                now = time.monotonic()
+                if stopping is None and rss > limit_kb:
+                    stopping = Ending("out of memory", f"{self.what} used {rss / 1024:.0f} MB, more than its limit "
+                                      f"of {self.limits.max_memory_mb:g} MB", self.beacon.read())
+                    stopping.python_frame = innermost_frame(self._dump(wait=0.05))  # memory grows meanwhile
+                    self.kill()
+                elif stopping is None and now > deadline:
+                    stopping = Ending("timeout", f"no end within the time limit of {self.limits.timeout:g} s",
+                                      self.beacon.read())
+                    stopping.python_frame = innermost_frame(self._dump())  # where it is stuck
+                    self._signal(signal.SIGINT)  # a run that is only slow stops at its next communication point
+                    grace_end = now + GRACE_SECONDS
+                elif now > grace_end:
+                    self.kill()
+                    grace_end = math.inf
+        finally:
+            if pidfd is not None:
+                os.close(pidfd)
+            if self.interrupt is not None:
+                self.interrupt.forget(self._forward)
+        if self.proc is not None:
+            self.proc.returncode = os.waitstatus_to_exitcode(status)
+        peak_kb = max(peak_kb, float(usage.ru_maxrss) if usage else 0.0)
+        seconds = time.monotonic() - t0
+        outcome = Outcome(peak_memory_mb=peak_kb / 1024)
+        delivered = self.beacon.read().delivered
+        if self.proc is None and delivered:
+            outcome.value = self._load()
+        if stopping is not None:
+            outcome.ending = stopping
+        elif not delivered:
+            outcome.ending = self._classify(status, oom_before)
+        if outcome.ending is not None:
+            e = outcome.ending
+            e.final = self.beacon.read()
+            e.peak_memory_mb, e.seconds = outcome.peak_memory_mb, seconds
+            if os.WIFSIGNALED(status):
+                e.signal = os.WTERMSIG(status)
+            elif os.WIFEXITED(status):
+                e.exit_status = os.WEXITSTATUS(status)
+            e.traceback = _tail(self.folder / TRACEBACK)
+            if stopping is None:  # a crash: its own dump, the last in the file
+                e.python_frame = innermost_frame(e.traceback)
+        return outcome
+
+    def _dump(self, wait: float = 0.5) -> str:
+        """Ask the child for its Python traceback (faulthandler on SIGUSR1), give it `wait` s to write it, and
+        return that dump (what the child does after it, a crash while it is stopped say, comes later in the file)."""
+        path = self.folder / TRACEBACK
+        before = path.stat().st_size if path.exists() else 0
+        self._signal(signal.SIGUSR1)
+        end = time.monotonic() + wait
+        while time.monotonic() < end and (path.stat().st_size if path.exists() else 0) == before:
+            time.sleep(0.002)
+        time.sleep(0.005)  # it has begun: the rest of a dump takes microseconds
+        try:
+            with open(path, "rb") as f:
+                f.seek(before)
+                return f.read(1 << 16).decode(errors="replace")
+        except OSError:
+            return ""
+
+    def _classify(self, status: int, oom_before: int) -> Ending:
+        reading = self.beacon.read()
+        if os.WIFSIGNALED(status):
+            sig = os.WTERMSIG(status)
+            if sig == signal.SIGKILL and not self._killed_by_us:
+                if _oom_kills() > oom_before:
+                    return Ending("out of memory", f"the kernel's OOM killer ended {self.what} (SIGKILL)", reading)
+                return Ending("crashed", f"{self.what} was killed (SIGKILL) from outside hfv-cosim", reading)
+            return Ending("crashed", f"{self.what} died of {signal_name(sig)} (signal {sig})", reading)
+        code = os.WEXITSTATUS(status) if os.WIFEXITED(status) else status
+        return Ending("crashed", f"{self.what} exited with status {code} before the run ended", reading)
+
+    def _load(self) -> Any:
+        payload = pickle.loads((self.folder / DELIVERY).read_bytes())
+        if payload[0] == "value":
+            return payload[1]
+        _, text, exc, tb = payload
+        if isinstance(exc, BaseException):
+            raise exc
+        raise ChildFailed(text, tb)
+
+    def close(self) -> None:
+        """Remove the supervision folder (the child is gone by now, or is killed first)."""
+        if self.pid is not None and self.proc is None:
+            try:
+                if os.waitpid(self.pid, os.WNOHANG) == (0, 0):
+                    self.kill()
+                    os.waitpid(self.pid, 0)
+            except ChildProcessError:
+                pass
+        if self.beacon is not None:
+            self.beacon.close()
+            self.beacon = None
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+    def __enter__(self) -> "Supervised":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def run_command(argv: list[str], input: str | None = None, limits: Limits = Limits(),
+                env: dict[str, str] | None = None, what: str = "the simulation process"
+                ) -> tuple[int | None, str, str, Ending | None]:
+    """Run a program that supervises as a child (`child_setup`), to its end or its limits: (exit code, stdout,
+    stderr, how it died or None). The program finds its folder in the environment's HFV_COSIM_SUPERVISION."""
+    with Supervised(limits, what=what) as sup:
+        env = dict(os.environ if env is None else env, HFV_COSIM_SUPERVISION=str(sup.folder))
+        sup.command(argv, input=input, env=env)
+        outcome = sup.wait()
+        out, err = sup.output()
+        return sup.proc.returncode, out, err, outcome.ending
+
+
+_FRAME = re.compile(r'^\s*File "(?P<file>[^"]+)", line (?P<line>\d+) in (?P<func>\S+)', re.M)
+
+
+def innermost_frame(dump: str) -> str | None:
+    """From a faulthandler dump, where an FMU's Python code was: the innermost frame of the current (or first)
+    thread in an FMU's resources ('crashy.py:41 in do_step'), else the innermost one outside the master and
+    FMPy; None when the master's own call into an FMU's native code is the innermost frame."""
+    block = dump
+    marker = dump.rfind("Current thread")
+    if marker < 0:
+        marker = dump.rfind("Thread 0x")
+    if marker >= 0:
+        block = dump[marker:]
+    frames = [m for m in _FRAME.finditer(block)]
+    if not frames:
+        return None
+    mine = [m for m in frames if "/resources/" in m["file"]]
+    m = mine[0] if mine else frames[0]
+    if not mine and ("/cosim/" in m["file"] or "/fmpy/" in m["file"]):
+        return None  # the master's or FMPy's call into an FMU: the fault was in native code
+    return f"{Path(m['file']).name}:{m['line']} in {m['func']}"
+
+
+def _tail(path: Path, size: int = 1 << 16) -> str:
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - size))
+            return f.read().decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def _pidfd(pid: int) -> int | None:
+    try:
+        return os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        return None
+
+
+def _resident_kb(pid: int) -> float:
+    try:
+        with open(f"/proc/{pid}/statm") as f:
+            return int(f.read().split()[1]) * (os.sysconf("SC_PAGE_SIZE") / 1024)
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def _oom_kills() -> int:
+    """The kernel's count of OOM kills: system-wide (/proc/vmstat), which includes those of memory cgroups."""
+    try:
+        with open("/proc/vmstat") as f:
+            for line in f:
+                if line.startswith("oom_kill "):
+                    return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return 0
