@@ -24,18 +24,22 @@ from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER
 from .config.scenario import EXAMPLES, PROJECT_SCENARIOS, is_scenario, load_scenario, load_system, scenario_dirs
 from .engine.interrupt import INTERRUPT, Interrupted
 from .engine.master import ConfigError
+from .engine.supervisor import DEFAULT_MAX_MEMORY_MB, DIED, Limits
 from .jobs.bench import main as bench_main
 from .jobs.campaign import run_campaign, tls_security
 from .jobs.compare import compare
-from .jobs.contract_check import violations
+from .jobs.contract_check import smoke_violations, violations
 from .jobs.gate import Case, cases, write_junit
-from .jobs.margins import CHANNELS, check_margins, find_margins
+from .jobs.margins import CHANNELS, check_margins, find_margins, margin_case_names
 from .jobs.run import prepare, run_scenario
 from .jobs.ssp import export_ssp
 from .reporting.progress import ProgressBar
 from .reporting.results import probe_outputs
 
 EXIT_OK, EXIT_ENDED_EARLY, EXIT_USAGE, EXIT_BUG = 0, 1, 2, 3
+GATE_TIMEOUT = 1800.0  # s: a gate's run (and each margin trial) that takes longer has hung; CI never waits forever
+CHECK_TIMEOUT = 120.0  # s: check-controller's smoke run
+SMOKE_SECONDS = 2.0  # simulated seconds of check-controller's smoke run
 
 
 class CliError(Exception):
@@ -183,15 +187,28 @@ def _summary(out) -> str:
     return "\n".join(lines)
 
 
+def _limits(args: argparse.Namespace) -> Limits:
+    """--timeout and --max-memory of a command: what its simulation process may use."""
+    return Limits(timeout=args.timeout, max_memory_mb=args.max_memory)
+
+
+def _out_dir(args: argparse.Namespace, default: str) -> str:
+    """--out, or the command's default; an empty --out is refused rather than taken as the current directory."""
+    if args.out is not None and not args.out.strip():
+        raise CliError("--out is empty: give the path to write to")
+    return args.out or default
+
+
 def cmd_run(args: argparse.Namespace) -> int:
 
-    out_dir = args.out or f"results/{Path(args.scenario).stem}"
+    out_dir = _out_dir(args, f"results/{Path(args.scenario).stem}")
     bar = ProgressBar(f"{Path(args.scenario).stem}")
     try:
         out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step,
                            scheme=args.scheme, stop_time=args.stop_time, build_dir=args.build_dir,
                            figures=not args.no_figures, progress=bar, record_every=args.record_every,
-                           overrides=_parse_sets(args.set), overrides_source="--set", plant=args.plant)
+                           overrides=_parse_sets(args.set), overrides_source="--set", plant=args.plant,
+                           limits=_limits(args))
     finally:
         bar.close()
     print(_summary(out))
@@ -202,6 +219,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _ended(out) -> int:
     """Exit code of a finished run_scenario: 1 (with one line why) if it ended early or Ctrl-C came."""
+    if out.result.status in DIED:  # where it died, how, and what was kept
+        kept = out.metrics.get("rows_kept_to")
+        rows = (f"; result.csv holds the rows to t = {kept:.6g} s" if kept is not None
+                else "; nothing was recorded")
+        print(f"hfv-cosim: run {out.result.status}: {out.result.reason}{rows}".splitlines()[0], file=sys.stderr)
+        return EXIT_ENDED_EARLY
     if out.result.status != "ok":
         print(f"hfv-cosim: run {out.result.status} at t = {out.result.end_time:.6g} s: {out.result.reason}"
               .splitlines()[0], file=sys.stderr)
@@ -214,8 +237,10 @@ def _ended(out) -> int:
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
 
+    target = Path(_out_dir(args, ""))
+    probe_outputs([target])  # a directory or an unwritable place: one line, before anything is built
     sc, master = prepare(args.scenario, controller=args.controller, step=args.step, build_dir=args.build_dir)
-    out = export_ssp(master, args.out, sc.name, sc.start_time, sc.stop_time, sc.step)
+    out = export_ssp(master, target, sc.name, sc.start_time, sc.stop_time, sc.step)
     print(f"wrote {out} ({len(master.system.components)} FMUs, {len(master.connections)} connections, "
           f"step {sc.step:g} s, stop {sc.stop_time:g} s)")
     return 0
@@ -224,12 +249,12 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    out = Path(args.out or f"results/compare-{Path(args.scenario).stem}")
+    out = Path(_out_dir(args, f"results/compare-{Path(args.scenario).stem}"))
     bar = ProgressBar("compare")
     try:
         entries = compare(args.scenario, controllers, out, step=args.step, scheme=args.scheme,
                           stop_time=args.stop_time, jobs=args.jobs, timeout=args.timeout,
-                          build_dir=args.build_dir, progress=bar)
+                          build_dir=args.build_dir, progress=bar, max_memory_mb=args.max_memory)
     finally:
         bar.close()
     print((out / "comparison.md").read_text())
@@ -252,11 +277,21 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
     if contract is None:
         raise CliError(f"{args.system}: no [contract.{args.role}]")
     found = violations(args.fmu, contract)
+    smoke = ""
+    if not found and not args.static:
+        if args.role != "controller":
+            smoke = f"no smoke run: it runs an FMU as the controller, not as '{args.role}' (--static skips it)"
+        else:
+            found, smoke = smoke_violations(args.fmu, contract, args.scenario, SMOKE_SECONDS, _limits(args),
+                                            args.build_dir)
     if not found:
         print(f"{Path(args.fmu).name} obeys the {args.role} contract of {args.system} "
               f"(inputs {' '.join(contract.inputs)}; outputs {' '.join(contract.outputs)})")
+        if smoke:
+            print(f"  {smoke}")
         return 0
-    print(f"{Path(args.fmu).name} breaks the {args.role} contract of {args.system} ({len(found)} violations):")
+    print(f"{Path(args.fmu).name} breaks the {args.role} contract of {args.system} "
+          f"({len(found)} violation{'s' if len(found) != 1 else ''}):")
     for v in found:
         print(f"  {v}")
     return 1
@@ -282,36 +317,48 @@ def cmd_gate(args: argparse.Namespace) -> int:
     for name, value in bounds.items():
         if not (math.isfinite(value) and value >= 0):
             raise CliError(f"the bound on {name}~ must be a non-negative number, got {value}")
+    security = _security(args)
     tracked = [t.name for t in load_scenario(args.scenario).system.tracking]
     unknown = [n for n in bounds if n not in tracked]
     if unknown:
         raise CliError(f"--max-err {unknown[0]}: the scenario tracks no signal '{unknown[0]}' "
                        f"(it tracks {', '.join(tracked) or 'none'})")
-    out_dir = Path(args.out or f"results/gate-{Path(args.controller).stem}-{Path(args.scenario).stem}")
+    out_dir = Path(_out_dir(args, f"results/gate-{Path(args.controller).stem}-{Path(args.scenario).stem}"))
     out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step, scheme=args.scheme,
                        stop_time=args.stop_time, build_dir=args.build_dir, figures=False,
-                       also_writes=[Path(args.junit)] if args.junit else [])
+                       also_writes=[Path(args.junit)] if args.junit else [], limits=_limits(args))
     all_cases = cases(out.metrics, bounds)
     if margins:
         t0 = time.perf_counter()
-        checked = check_margins(args.scenario, args.controller, args.min_gain_margin_db, args.min_delay_margin_ms,
-                                workers=args.workers, stop_time=args.stop_time, step=args.step, scheme=args.scheme,
-                                build_dir=args.build_dir)
+        if out.metrics["status"] == "timeout":  # every trial would wait as long: say so rather than wait
+            checked = [Case(name, False, f"not run: the gate's run timed out ({out.metrics['reason']})",
+                            kind="skipped") for name, *_ in margin_case_names(args.min_gain_margin_db,
+                                                                               args.min_delay_margin_ms)]
+        else:
+            checked = check_margins(args.scenario, args.controller, args.min_gain_margin_db,
+                                    args.min_delay_margin_ms, workers=args.workers, scheduler=args.scheduler,
+                                    stop_time=args.stop_time, step=args.step, scheme=args.scheme,
+                                    build_dir=args.build_dir, timeout=args.timeout, security=security,
+                                    max_memory_mb=args.max_memory)
         seconds = (time.perf_counter() - t0) / max(1, len(checked))
-        all_cases += [Case(name, passed, message, seconds) for name, passed, message in checked]
+        for c in checked:
+            c.seconds = seconds
+        all_cases += checked
     suite = f"gate {Path(args.controller).stem} on {Path(args.scenario).stem}"
     if args.junit:
         write_junit(args.junit, suite, all_cases)
     for c in all_cases:
-        print(f"  {'PASS' if c.passed else 'FAIL'}  {c.name}: {c.message}".splitlines()[0])
+        print(f"  {c.label:<5} {c.name}: {c.message}".splitlines()[0])
     passed = all(c.passed for c in all_cases) and not out.interrupted
+    if out.metrics["status"] in DIED:
+        print(f"hfv-cosim: run {out.metrics['status']}: {out.metrics['reason']}".splitlines()[0], file=sys.stderr)
     print(f"{suite}: {'passed' if passed else 'FAILED'}")
     return EXIT_OK if passed else EXIT_ENDED_EARLY
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
 
-    out = Path(args.out or f"results/campaign-{Path(args.scenario).stem}-{Path(args.controller).stem}")
+    out = Path(_out_dir(args, f"results/campaign-{Path(args.scenario).stem}-{Path(args.controller).stem}"))
     security = _security(args)
     if args.dry_run:
         plan = run_campaign(args.scenario, args.controller, args.samples, args.uncertainty, out, seed=args.seed,
@@ -328,7 +375,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         summary = run_campaign(args.scenario, args.controller, args.samples, args.uncertainty, out, seed=args.seed,
                                workers=args.workers, scheduler=args.scheduler, timeout=args.timeout,
                                stop_time=args.stop_time, build_dir=args.build_dir, progress=bar,
-                               security=security)
+                               security=security, max_memory_mb=args.max_memory)
     finally:
         bar.close()
     print((out / "summary.md").read_text())
@@ -355,18 +402,24 @@ def _security(args: argparse.Namespace):
 
 def cmd_margins(args: argparse.Namespace) -> int:
     """Gain and delay margins of one controller, loop by loop; the table on stdout, files in --out."""
-    out = Path(args.out or f"results/margins-{Path(args.scenario).stem}-{Path(args.controller).stem}")
+    out = Path(_out_dir(args, f"results/margins-{Path(args.scenario).stem}-{Path(args.controller).stem}"))
     channels = CHANNELS if args.channel == "all" else (args.channel,)
     bar = ProgressBar("margins")
     try:
-        find_margins(args.scenario, args.controller, channels, out, workers=args.workers, scheduler=args.scheduler,
-                     stop_time=args.stop_time, step=args.step, scheme=args.scheme, tol_db=args.tol_db,
-                     tol_ms=args.tol_ms, max_gain_db=args.max_gain_db, max_delay_ms=args.max_delay_ms,
-                     timeout=args.timeout, build_dir=args.build_dir, progress=bar, security=_security(args),
-                     figures=not args.no_figures, linear=args.linear, overrides=_parse_sets(args.set))
+        summary = find_margins(args.scenario, args.controller, channels, out, workers=args.workers,
+                               scheduler=args.scheduler, stop_time=args.stop_time, step=args.step,
+                               scheme=args.scheme, tol_db=args.tol_db, tol_ms=args.tol_ms,
+                               max_gain_db=args.max_gain_db, max_delay_ms=args.max_delay_ms, timeout=args.timeout,
+                               build_dir=args.build_dir, progress=bar, security=_security(args),
+                               figures=not args.no_figures, linear=args.linear, overrides=_parse_sets(args.set),
+                               max_memory_mb=args.max_memory)
     finally:
         bar.close()
     print((out / "margins.md").read_text())
+    if summary.get("faults"):
+        print(f"wrote {out}/margins.json, margins.md")
+        print(f"hfv-cosim: margins: {summary['faults'][0]}".splitlines()[0], file=sys.stderr)
+        return EXIT_ENDED_EARLY
     print(f"wrote {out}/margins.json, margins.md" + ("" if args.no_figures else " and a figure per channel"))
     return EXIT_OK
 
@@ -389,19 +442,31 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_init(args: argparse.Namespace) -> int:
-    """Copy the bundled scenarios, system file, uncertainty set and PID example into DIR for editing."""
+    """Copy the bundled scenarios, system file, uncertainty set and PID example into DIR for editing.
+
+    A DIR that holds other files is used as it is (nothing of theirs is touched) and they are named, so
+    that nobody is surprised by six new files among their own."""
+    if not args.dir.strip():
+        raise CliError("init needs a directory name, got ''")
     dest = Path(args.dir)
+    if dest.exists() and not dest.is_dir():
+        raise CliError(f"{dest}: is a file, not a directory")
     files = {dest / "scenarios" / f.name: f for f in sorted(PROJECT_SCENARIOS.glob("*.toml"))}
     files.update({dest / f.name: f for f in sorted(EXAMPLES.glob("*.py"))})
     taken = [str(p) for p in files if p.exists()]
     if taken and not args.force:
         raise CliError(f"{taken[0]} exists already (--force overwrites)")
+    others = sorted(p.name for p in dest.iterdir() if p not in files and p != dest / "scenarios") \
+        if dest.is_dir() else []
     probe_outputs(list(files))
     for target, source in files.items():
         target.write_text(source.read_text())
     print(f"wrote {len(files)} files into {dest}:")
     for target in files:
         print(f"  {target}")
+    if others:
+        print(f"{dest} already held {len(others)} other entr{'y' if len(others) == 1 else 'ies'}, left as they are: "
+              + ", ".join(others[:8]) + (", ..." if len(others) > 8 else ""))
     print(f"Next: cd {dest} && hfv-cosim run   (names such as 'nominal' now find ./scenarios first)")
     return EXIT_OK
 
@@ -411,16 +476,26 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return bench_main(args)
 
 
-def _add_cluster(p: argparse.ArgumentParser) -> None:
-    """Where the runs go: local Dask workers or a scheduler (TLS optional), and when a run counts as hung."""
+def _add_cluster(p: argparse.ArgumentParser, runs: str = "the runs") -> None:
+    """Where the runs go: local Dask workers or a scheduler (TLS optional)."""
     group = p.add_mutually_exclusive_group()
-    group.add_argument("--workers", type=POSITIVE_INT, default=2, help="local Dask worker processes (default 2)")
+    group.add_argument("--workers", type=POSITIVE_INT, default=2, help=f"local Dask worker processes for {runs} "
+                       "(default 2)")
     group.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tls://host:8786")
     p.add_argument("--tls-ca-file", help="TLS: the CA certificate the scheduler's and workers' certificates are "
                    "signed with (docs/robustness.md)")
     p.add_argument("--tls-cert", help="TLS: this client's certificate")
     p.add_argument("--tls-key", help="TLS: this client's private key")
-    p.add_argument("--timeout", type=POSITIVE, default=600.0, help="seconds after which a run counts as hung")
+
+
+def _add_limits(p: argparse.ArgumentParser, timeout: float | None, of: str) -> None:
+    """--timeout and --max-memory: the limits of each simulation process (docs/master.md, "Supervision")."""
+    p.add_argument("--timeout", type=POSITIVE, default=timeout, metavar="SECONDS",
+                   help=f"wall-clock seconds {of} may take before it is stopped and reported as a timeout "
+                        f"({'default none' if timeout is None else f'default {timeout:g}'})")
+    p.add_argument("--max-memory", type=POSITIVE, default=DEFAULT_MAX_MEMORY_MB, metavar="MB",
+                   help=f"resident memory {of} may use before it is stopped and reported as out of memory "
+                        f"(default {DEFAULT_MAX_MEMORY_MB:g})")
 
 
 def _add_build_dir(p: argparse.ArgumentParser) -> None:
@@ -450,6 +525,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", help=f"the plant in place of the system's builtin one: fmi2 ({FMU_NAMES[2]}), "
                    f"fmi3 ({FMU_NAMES[3]}) or an .fmu file (default: the system's)")
     p.add_argument("--out", help="output directory (default results/SCENARIO)")
+    _add_limits(p, None, "the run")
     _add_build_dir(p)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=cmd_run)
@@ -470,7 +546,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
     p.add_argument("--stop-time", type=POSITIVE, help="end time in s (default: the scenario's)")
     p.add_argument("--jobs", type=POSITIVE_INT, default=1, help="runs at the same time (default 1)")
-    p.add_argument("--timeout", type=POSITIVE, help="seconds after which a run counts as hung")
+    _add_limits(p, None, "each controller's run")
     p.add_argument("--out", help="output directory (default results/compare-SCENARIO)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_compare)
@@ -480,6 +556,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--system", default=str(PROJECT_SCENARIOS / "hfv-system.toml"),
                    help="system file whose contract applies (default scenarios/hfv-system.toml)")
     p.add_argument("--role", default="controller", help="which contract of the system file (default controller)")
+    p.add_argument("--static", action="store_true", help="only the static checks: no smoke run")
+    p.add_argument("--scenario", default="nominal", help=f"the scenario of the smoke run, {SMOKE_SECONDS:g} "
+                   "simulated seconds with the FMU as its controller (default nominal)")
+    _add_limits(p, CHECK_TIMEOUT, "the smoke run")
+    _add_build_dir(p)
     p.set_defaults(func=cmd_check_controller)
 
     p = sub.add_parser("gate", help="run a scenario; exit 0 only if the error bounds hold (JUnit XML for CI)")
@@ -495,9 +576,10 @@ def make_parser() -> argparse.ArgumentParser:
                    "command's deviation from trim scaled by +-X dB (docs/margins.md)")
     p.add_argument("--min-delay-margin-ms", type=POSITIVE, help="each channel's loop must stay stable with its "
                    "command delayed by Y ms")
-    p.add_argument("--workers", type=POSITIVE_INT, default=2, help="Dask workers for the margin trials (default 2)")
+    _add_cluster(p, "the margin trials")
     p.add_argument("--junit", help="write a JUnit XML report here")
     p.add_argument("--out", help="where the run's files go (default results/gate-CONTROLLER-SCENARIO)")
+    _add_limits(p, GATE_TIMEOUT, "the run (and each margin trial)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_gate)
 
@@ -509,6 +591,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--uncertainty", default=str(PROJECT_SCENARIOS / "uncertainty-default.toml"),
                    help="uncertainty file (default scenarios/uncertainty-default.toml)")
     _add_cluster(p)
+    _add_limits(p, 600.0, "each run")
     p.add_argument("--stop-time", type=POSITIVE, help="end time of every run (default: the scenario's)")
     p.add_argument("--dry-run", action="store_true",
                    help="check the scenario, the uncertainty file and the FMUs, show what the draws span, run nothing")
@@ -533,6 +616,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="FMU.VAR=VALUE",
                    help="override a parameter of one FMU in every trial (repeatable), e.g. controller.AV0=0")
     _add_cluster(p)
+    _add_limits(p, 600.0, "each trial")
     p.add_argument("--out", help="output directory (default results/margins-SCENARIO-CONTROLLER)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     _add_build_dir(p)
@@ -543,6 +627,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
     p.add_argument("--seconds", type=POSITIVE, default=10.0, help="simulated seconds per measurement (default 10)")
     p.add_argument("--repeat", type=POSITIVE_INT, default=3, help="repetitions, the best is reported (default 3)")
+    p.add_argument("--run-seconds", type=POSITIVE, help="simulated seconds of the whole runs of (e), in this process "
+                   "and supervised (default: the scenario's stop time)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_bench)
 

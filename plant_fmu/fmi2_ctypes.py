@@ -9,6 +9,7 @@ logger keeps the FMU's messages, usable with FMPy's `instantiate(callbacks=...)`
 from __future__ import annotations
 
 import ctypes
+import xml.etree.ElementTree as ET
 import zipfile
 from ctypes import POINTER, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass
@@ -135,6 +136,43 @@ def archive_problem(fmu: Path | str) -> str | None:
         if name.startswith(("/", "\\")) or ".." in parts or (parts and ":" in parts[0]):
             return f"the archive member '{name}' would be unpacked outside the FMU's folder"
     return None
+
+
+# The elements of ModelVariables in each standard: FMI 2.0 wraps every variable in a ScalarVariable.
+_FMI2_VARIABLES = {"ScalarVariable"}
+_FMI3_VARIABLES = {"Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",
+                   "Boolean", "String", "Binary", "Enumeration", "Clock"}
+
+
+def description_problem(fmu: Path | str) -> str | None:
+    """What keeps an FMU's modelDescription.xml from being read as FMI 2.0 or 3.0 (one line), or None: not XML,
+    not an fmiModelDescription, no or another fmiVersion, variables of the other standard."""
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            root = ET.fromstring(z.read("modelDescription.xml"))
+    except ET.ParseError as exc:
+        return f"its modelDescription.xml is not well-formed XML ({exc})"
+    except (KeyError, zipfile.BadZipFile, OSError) as exc:
+        return f"its modelDescription.xml cannot be read ({exc})"
+    if root.tag != "fmiModelDescription":
+        return f"its modelDescription.xml holds a <{root.tag}>, not an <fmiModelDescription>"
+    version = root.get("fmiVersion")
+    if version is None:
+        return "its modelDescription.xml has no fmiVersion attribute"
+    if version not in ("2.0", "3.0"):
+        return f"it is an FMI {version} FMU; FMI 2.0 and 3.0 are supported"
+    variables = root.find("ModelVariables")
+    kinds = {child.tag for child in variables} if variables is not None else set()
+    wrong = kinds - (_FMI2_VARIABLES if version == "2.0" else _FMI3_VARIABLES)
+    if wrong:
+        return (f"its fmiVersion is {version} but its ModelVariables hold <{sorted(wrong)[0]}> elements "
+                f"({'FMI 2.0 has only <ScalarVariable>' if version == '2.0' else 'FMI 2.0 elements'})")
+    return None
+
+
+def fmu_problem(fmu: Path | str) -> str | None:
+    """archive_problem, then description_problem: why a file cannot be read as an FMI 2.0 or 3.0 FMU, or None."""
+    return archive_problem(fmu) or description_problem(fmu)
 
 
 NATIVE_PLATFORM = "linux64"  # FMI 2.0's name of this machine's platform

@@ -18,7 +18,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Model
 
-from .fmi2_ctypes import LogCapture, archive_problem
+from .fmi2_ctypes import LogCapture, fmu_problem
 from .variables import INIT_PARAMETER, INPUTS, STATES
 
 _DBL = ctypes.POINTER(ctypes.c_double)
@@ -43,12 +43,19 @@ class PlantModel:
 
 
         self.fmu_path = Path(fmu)
-        problem = archive_problem(self.fmu_path)
+        problem = fmu_problem(self.fmu_path)
         if problem:
             raise PlantError(f"{self.fmu_path}: {problem}")
         self.md = read_model_description(str(self.fmu_path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.start = {v.name: float(v.start) for v in self.md.modelVariables if v.start is not None}
+        lacks = [n for n in (*STATES, *INPUTS, *INIT_PARAMETER.values()) if n not in self.vr]
+        if lacks or self.md.modelExchange is None:
+            named = ", ".join(lacks[:6]) + (f" and {len(lacks) - 6} more" if len(lacks) > 6 else "")
+            what = [f"the plant's variable{'s' if len(lacks) > 1 else ''} {named}"] if lacks else []
+            what += ["a model-exchange interface"] if self.md.modelExchange is None else []
+            raise PlantError(f"{self.fmu_path}: not a plant FMU (it lacks {' and '.join(what)})")
+        self.start = {v.name: float(v.start) for v in self.md.modelVariables
+                      if v.start is not None and v.type in ("Real", "Float64", "Integer", "Int32")}
         parameters = dict(parameters or {})
         unknown = sorted(set(parameters) - set(self.vr))
         if unknown:

@@ -224,7 +224,15 @@ def nominal_runs(build_dir, tmp_path_factory):
 MISBEHAVING = {"hfv_test_crashing_controller": ("crash", "CrashingController"),
                "hfv_test_discarding_controller": ("discard", "DiscardingController"),
                "hfv_test_hanging_controller": ("hang", "HangingController"),
-               "hfv_test_half_controller": ("half", "HalfController")}
+               "hfv_test_half_controller": ("half", "HalfController"),
+               "hfv_test_segv_controller": ("segv", "SegvController"),
+               "hfv_test_abort_init_controller": ("abort-init", "AbortInitController"),
+               "hfv_test_exit0_controller": ("exit0", "Exit0Controller"),
+               "hfv_test_spin_controller": ("spin", "SpinController"),
+               "hfv_test_leak_controller": ("leak", "LeakController"),
+               "hfv_test_nan_controller": ("nan", "NanController"),
+               "hfv_test_sigbus_controller": ("sigbus", "SigbusController"),
+               "hfv_test_sigfpe_controller": ("sigfpe", "SigfpeController")}
 
 
 @pytest.fixture(scope="session")
@@ -288,3 +296,44 @@ def scratch(tmp_path, build_dir):
     env = dict(os.environ, HFV_COSIM_BUILD_DIR=str(build_dir), PYTHONPATH=str(ROOT))
     env.pop("HFV_COSIM_DEBUG", None)
     return tmp_path, env
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_loopback_cluster(cwd: Path, workers: int = 2):
+    """A Dask scheduler and workers as separate processes on loopback, as on separate machines: (address, procs)."""
+    import subprocess
+    import sys
+    import time
+
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                               "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, cwd=cwd)]
+    time.sleep(2.0)
+    procs += [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                                "--no-nanny", "--no-dashboard", "--local-directory", str(cwd / f"w{i}")],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd)
+              for i in range(workers)]
+    from dask.distributed import Client  # heavy: imported on use
+
+    with Client(address, timeout="30s") as c:
+        c.wait_for_workers(workers, timeout=60)
+    return address, procs
+
+
+@pytest.fixture(scope="session")
+def shared_cluster(tmp_path_factory):
+    """One loopback Dask cluster for the tests that only send work to it (campaigns and margin trials)."""
+    address, procs = start_loopback_cluster(tmp_path_factory.mktemp("cluster"))
+    yield address
+    for p in procs:
+        p.kill()
+        p.wait()

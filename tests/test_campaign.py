@@ -6,16 +6,14 @@ import csv
 import json
 import os
 import signal
-import socket
-import subprocess
-import sys
-import time
 
 import pytest
 
 from cosim.jobs.campaign import run_campaign
 from cosim.cli import main
 from cosim.engine.master import ConfigError
+
+from .conftest import start_loopback_cluster
 
 SMALL = """
 per_run_seed = "plant.noise_seed"
@@ -111,31 +109,12 @@ def test_crashing_and_hanging_fmus_are_failed_runs_and_the_campaign_finishes(bui
     assert len(rows) == 2 and all(r["status"] == "timeout" for r in rows)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def loopback_cluster(tmp_path):
-    """A Dask scheduler and two workers as separate processes on loopback, as on separate machines."""
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                               "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, cwd=tmp_path)]
-    time.sleep(2.0)
-    workers = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
-                                 "--no-nanny", "--no-dashboard", "--local-directory", str(tmp_path / f"w{i}")],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
-               for i in range(2)]
-    from dask.distributed import Client
-
-    with Client(address, timeout="30s") as c:
-        c.wait_for_workers(2, timeout=60)
-    yield address, workers
-    for p in workers + procs:
+    """A Dask scheduler and two workers of this test's own (it kills one)."""
+    address, procs = start_loopback_cluster(tmp_path)
+    yield address, procs[1:]
+    for p in procs:
         p.kill()
         p.wait()
 

@@ -1,4 +1,6 @@
-"""hfv-cosim check-controller: a valid FMU passes; each way of breaking the contract is named."""
+"""hfv-cosim check-controller: a valid FMU passes; each way of breaking the contract is named.
+
+The static checks here; the smoke run with FMUs that crash, hang or leak in tests/test_supervision.py."""
 
 from __future__ import annotations
 
@@ -10,20 +12,22 @@ import pytest
 from cosim.cli import main
 
 
-def check(capsys, path) -> tuple[int, str]:
-    code = main(["check-controller", str(path)])
+def check(capsys, path, *options: str) -> tuple[int, str]:
+    code = main(["check-controller", str(path), "--static", *options])
     return code, capsys.readouterr().out
 
 
 @pytest.mark.parametrize("name", ["lqr_fmu", "sacd_fmu"])
-def test_bundled_controllers_obey_the_contract(name, request, capsys):
-    code, out = check(capsys, request.getfixturevalue(name))
+def test_bundled_controllers_obey_the_contract_and_pass_the_smoke_run(name, request, capsys, build_dir):
+    code = main(["check-controller", str(request.getfixturevalue(name)), "--build-dir", str(build_dir)])
+    out = capsys.readouterr().out
     assert code == 0 and "obeys the controller contract" in out
+    assert "smoke run (2 s of nominal): 2000 steps, outputs finite" in out
 
 
 def test_missing_output(test_fmu, capsys):
     code, out = check(capsys, test_fmu("hfv_test_half_controller"))
-    assert code == 1 and "(1 violations)" in out and "output 'delta_e' is missing" in out
+    assert code == 1 and "(1 violation)" in out and "output 'delta_e' is missing" in out
 
 
 def test_wrong_causalities_and_missing_variables_are_all_listed(reference_fmu, capsys):

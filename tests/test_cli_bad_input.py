@@ -27,6 +27,26 @@ def _system_with(d: Path, extra: str) -> str:
     return "scenarios/bad.toml"
 
 
+def _system_edited(d: Path, old: str, new: str) -> str:
+    assert old in SYSTEM
+    (d / "scenarios" / "bad-system.toml").write_text(SYSTEM.replace(old, new))
+    (d / "scenarios" / "bad.toml").write_text(NOMINAL.replace('"hfv-system.toml"', '"bad-system.toml"'))
+    return "scenarios/bad.toml"
+
+
+def _described(d: Path, fmu: Path, old: str, new: str) -> str:
+    """A copy of the FMU whose modelDescription.xml has `old` replaced by `new`."""
+    out = d / f"Edited{fmu.name}"
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w") as dst:
+        for item in src.namelist():
+            data = src.read(item)
+            if item == "modelDescription.xml":
+                assert old.encode() in data
+                data = data.replace(old.encode(), new.encode())
+            dst.writestr(item, data)
+    return str(out)
+
+
 def _figure(panels: str, more: str = "") -> str:
     return f'[[figures]]\nfile = "extra.png"\n{more}panels = [{panels}]\n'
 
@@ -91,6 +111,30 @@ CASES = [
     ("set-unknown-variable", lambda d, b: ["run", "--controller", "lqr", "--set", "plant.no_such=1"],
      "--set: parameters of 'plant': FMU 'plant' (HfvPlant.fmu) has no variable 'no_such'"),
     ("check-controller-missing", lambda d, b: ["check-controller", "missing.fmu"], "missing.fmu: no such file"),
+    ("export-ssp-into-a-directory", lambda d, b: (d / "out").mkdir() or ["export-ssp", "--out", "out"],
+     "out: is a directory, cannot write the output file there"),
+    ("export-ssp-unwritable", lambda d, b: (d / "plain").write_text("x") and
+     ["export-ssp", "--out", "plain/system.ssp"], "plain: cannot create the output directory"),
+    ("trim-a-controller", lambda d, b: ["trim", "--fmu", str(b / "SacdController.fmu")],
+     "SacdController.fmu: not a plant FMU (it lacks the plant's variables"),
+    ("controller-fmi1", lambda d, b: ["run", "--controller", _described(d, b / "LqrController.fmu",
+                                                                       'fmiVersion="2.0"', 'fmiVersion="1.0"')],
+     "it is an FMI 1.0 FMU; FMI 2.0 and 3.0 are supported"),
+    ("controller-no-version", lambda d, b: ["run", "--controller", _described(d, b / "LqrController.fmu",
+                                                                             'fmiVersion="2.0"', "")],
+     "its modelDescription.xml has no fmiVersion attribute"),
+    ("controller-fmi3-scalar-variables", lambda d, b: ["run", "--controller", _described(
+        d, b / "LqrController.fmu", 'fmiVersion="2.0"', 'fmiVersion="3.0"')],
+     "its fmiVersion is 3.0 but its ModelVariables hold <ScalarVariable> elements"),
+    ("check-controller-fmi1", lambda d, b: ["check-controller", "--static", _described(
+        d, b / "LqrController.fmu", 'fmiVersion="2.0"', 'fmiVersion="1.0"')], None),
+    ("optional-record-unknown-fmu", lambda d, b: ["run", "--controller", "lqr", "--scenario", _system_edited(
+        d, "optional_record = [\n", 'optional_record = [\n  "engine.thrust",\n')],
+     "optional record 'engine.thrust': no FMU named 'engine'"),
+    ("order-empty", lambda d, b: ["run", "--controller", "lqr", "--scenario", _system_edited(
+        d, 'order = ["reference", "controller", "plant"]', "order = []")], "'order' is empty"),
+    ("out-empty", lambda d, b: ["run", "--controller", "lqr", "--out", ""], "--out is empty"),
+    ("compare-out-empty", lambda d, b: ["compare", "--out", ""], "--out is empty"),
 ]
 
 
@@ -118,8 +162,11 @@ def test_every_class_of_bad_input_is_refused_in_seconds_before_anything_runs(scr
     wrong = []
     for name, args, expected, proc, seconds, d in results:
         lines = proc.stderr.strip().splitlines()
-        if not (proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("hfv-cosim: error: ")
-                and expected in lines[0]):
+        if expected is None:  # check-controller: a violation, listed on stdout, exit 1
+            if not (proc.returncode == 1 and "FMI 1.0 FMU" in proc.stdout and not lines):
+                wrong.append(f"{name}: exit {proc.returncode}: {proc.stdout.strip()[-500:]}")
+        elif not (proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("hfv-cosim: error: ")
+                  and expected in lines[0]):
             wrong.append(f"{name}: exit {proc.returncode}: {proc.stderr.strip()[-500:]}")
         assert_no_fatal_output(proc.stderr + proc.stdout)
         assert seconds < 15, f"{name} took {seconds:.1f} s"
@@ -153,3 +200,16 @@ def test_a_bug_is_one_line_exit_3_and_the_traceback_in_a_file(monkeypatch, capsy
     assert len(err) == 1 and "internal error (a bug, please report it): ZeroDivisionError: planted" in err[0]
     saved = Path(err[0].rsplit("traceback saved in ", 1)[1])
     assert saved.parent == tmp_path and "planted for the test" in saved.read_text()
+
+
+def test_init_into_a_directory_with_other_files_says_so_and_leaves_them(scratch):
+    cwd, env = scratch
+    mine = cwd / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("my notes")
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "init", "mine"], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "wrote 6 files into mine:" in proc.stdout
+    assert "mine already held 1 other entry, left as they are: notes.txt" in proc.stdout
+    assert (mine / "notes.txt").read_text() == "my notes" and (mine / "scenarios" / "nominal.toml").is_file()

@@ -87,7 +87,7 @@ def test_ctrl_c_during_instantiation_stops_before_anything_is_simulated(scratch,
     unpacked = tmp_path / "tmp"  # FMUs are unpacked here just before each is instantiated
     unpacked.mkdir()
     proc = start(cwd, dict(env, TMPDIR=str(unpacked)), *LONG, "--controller", "sacd")
-    wait_for(lambda: any(unpacked.iterdir()), proc=proc)
+    wait_for(lambda: any(unpacked.rglob("modelDescription.xml")), proc=proc)  # an FMU was unpacked
     proc.send_signal(signal.SIGINT)
     _, err = finish(proc)
     assert "nothing was simulated" in err

@@ -48,7 +48,8 @@ def test_the_good_runs_are_complete(comparison):
 def test_a_crash_in_one_run_is_reported_and_the_others_run(comparison):
     _, out, rows = comparison
     crash = rows["CrashingController"]
-    assert crash["status"] == "crashed" and "signal 6" in crash["reason"]
+    assert crash["status"] == "crashed" and "SIGABRT (signal 6)" in crash["reason"]
+    assert crash["reason"].startswith("controller in fmi2DoStep from t = 0.5 s")
     assert (out / "runs" / "lqr" / "result.csv").exists()  # the run after the crash happened
 
 
@@ -63,7 +64,8 @@ def test_table_and_overlay_figures(comparison):
     md = (out / "comparison.md").read_text()
     assert "| paper: NBC | published | -1 .. 0.4 | -6 .. 10 |" in md
     assert "| paper: SACD | published | -1 .. 0.35 | -2 .. 3 |" in md
-    assert "| CrashingController | crashed: the run's process died of signal 6" in md
+    assert ("| CrashingController | crashed: controller in fmi2DoStep from t = 0.5 s: the simulation process died "
+            "of SIGABRT (signal 6)") in md
     for png in ("error_V.png", "error_h.png", "iae_V.png", "iae_h.png", "command_Phi.png", "command_delta_e.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
 

@@ -56,9 +56,10 @@ def test_ctrl_c_keeps_the_results_so_far(build_dir, tmp_path):
     out = run_scenario("nominal", tmp_path, controller="lqr", build_dir=build_dir, figures=False,
                        progress=interrupt)
     assert out.metrics["status"] == "interrupted"
-    assert out.result.end_time == pytest.approx(calls[-1])  # every step reported done is kept
+    # The run stops at the first communication point after the interrupt reached it; every step done is kept.
+    assert calls[-1] <= out.result.end_time < 200.0
     saved = np.loadtxt(tmp_path / "result.csv", delimiter=",", skiprows=1)
-    assert saved[-1, 0] == pytest.approx(calls[-1])
+    assert saved[-1, 0] == pytest.approx(out.result.end_time)
     assert json.loads((tmp_path / "metrics.json").read_text())["status"] == "interrupted"
 
 

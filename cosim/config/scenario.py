@@ -153,6 +153,9 @@ def load_system(path: Path | str) -> SystemFile:
     r = _Reader(_load_toml(path), path)
     description = r.get("description", str, "")
     order = r.strings("order")
+    if "order" in r.data and not order:
+        raise ConfigError(f"{path}: 'order' is empty; list every FMU in their Gauss-Seidel order, or leave 'order' "
+                          "out for the order of [fmus]")
     raw_conn = r.get("connections", list, expect="a list of [source, destination] pairs")
     connections = []
     for i, pair in enumerate(raw_conn):

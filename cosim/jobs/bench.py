@@ -6,7 +6,12 @@
 (b) this master (Gauss-Seidel and Jacobi, recording every 10th point in memory;
     and Gauss-Seidel writing result.csv as it goes, as `hfv-cosim run` does);
 (c) FMPy's `simulate_ssp` on the exported SSP;
-(d) libcosim (libcosimpy) on the exported SSP.
+(d) libcosim (libcosimpy) on the exported SSP;
+(e) a whole run of the scenario (instantiation to the freed FMUs, its own stop time unless told), with the
+    FMUs in this process and supervised in a child process as `hfv-cosim run` hosts them
+    (cosim/engine/supervisor.py): what supervision adds to a run.
+The floor is also measured with the master's beacon marks (one store before every FMI call and one
+per step), which is what knowing the call in progress costs.
 The system is the scenario's, with the native reference generator; the floor and the master
 are measured again with the pythonfmu reference generator in its place, to show what the native
 one takes off the frame. All run the same FMUs in this process, one after the other.
@@ -20,23 +25,34 @@ import time
 from pathlib import Path
 
 from ..config import catalog
+from ..engine.beacon import Beacon
 from ..engine.interrupt import INTERRUPT
+from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, Limits, Supervised
 from ..reporting.results import CsvStream
 from .run import prepare
 from .ssp import export_ssp, fmpy_parameter_set
 
 
-def _floor(master, seconds: float, step: float) -> float:
-    """µs per step of the unrolled FMI calls of the Gauss-Seidel plan."""
-    with master.session(0.0, seconds) as plan:
-        env, body = {}, []
+def _floor(master, seconds: float, step: float, marks: bool = False) -> float:
+    """µs per step of the unrolled FMI calls of the Gauss-Seidel plan (marks: with the master's beacon stores)."""
+    beacon = Beacon.private()
+    with master.session(0.0, seconds, beacon=beacon) as plan:
+        env, body = {"mark": beacon.slots, "at": beacon.reals}, []
+        if marks:
+            body.append("    at[2] = k * h")
         for i, st in enumerate(plan.stages):
             for j, ex in enumerate(st.exchanges):
                 env[f"g{i}_{j}"] = ex.get_real
+                if marks:
+                    body.append(f"    mark[1] = {ex.code}")
                 body.append(f"    g{i}_{j}({ex.handle}, {ex.vrs}, {ex.n}, {ex.dest})")
             env[f"s{i}"], env[f"d{i}"] = st.set_real, st.do_step
             if st.n_in:
+                if marks:
+                    body.append(f"    mark[1] = {st.set_code}")
                 body.append(f"    s{i}({st.handle}, {st.in_vrs}, {st.n_in}, {st.in_values})")
+            if marks:
+                body.append(f"    mark[1] = {st.step_code}")
             body.append(f"    d{i}({st.handle}, k * h, h, 1)")
         source = "def loop(n, h):\n  for k in range(n):\n" + "\n".join("  " + line for line in body) + "\n"
         exec(source, env)
@@ -55,6 +71,23 @@ def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None
     if r.status != "ok":
         raise RuntimeError(f"benchmark run ended with {r.status}: {r.reason}")
     return 1e6 * r.loop_time / r.steps
+
+
+def _whole(master, seconds: float, step: float, supervised: bool) -> float:
+    """µs per step of a whole run, instantiation to freed FMUs: in this process, or in a supervised child."""
+    t0 = time.perf_counter()
+    if supervised:
+        with Supervised(Limits(max_memory_mb=DEFAULT_MAX_MEMORY_MB)) as sup:
+            outcome = sup.fork(lambda beacon, intr: master.run(seconds, step, record_every=10, beacon=beacon,
+                                                               interrupt=intr)).wait()
+        if outcome.ending is not None:
+            raise RuntimeError(f"supervised benchmark run {outcome.ending.status}: {outcome.ending.line()}")
+        r = outcome.value
+    else:
+        r = master.run(seconds, step, record_every=10, interrupt=INTERRUPT)
+    if r.status != "ok":
+        raise RuntimeError(f"benchmark run ended with {r.status}: {r.reason}")
+    return 1e6 * (time.perf_counter() - t0) / r.steps
 
 
 def _simulate_ssp(ssp: Path, master, seconds: float, step: float) -> float:
@@ -81,19 +114,23 @@ def _libcosim(ssp: Path, seconds: float, step: float) -> float:
 
 
 def measure(scenario: str = "nominal", controller: str | None = None, seconds: float = 10.0, repeat: int = 3,
-            build_dir=None) -> tuple[dict[str, float], dict[str, str]]:
-    """Best-of-`repeat` µs per macro step for every contender, and why those that could not run failed."""
+            build_dir=None, run_seconds: float | None = None) -> tuple[dict[str, float], dict[str, str]]:
+    """Best-of-`repeat` µs per macro step for every contender, and why those that could not run failed.
+
+    run_seconds: the simulated length of the whole runs of (e) (None: the scenario's stop time)."""
 
 
     build_dir = build_dir or catalog.DEFAULT_BUILD_DIR
     sc, master = prepare(scenario, controller=controller, build_dir=build_dir, reference="native")
     _, python_ref = prepare(scenario, controller=controller, build_dir=build_dir, reference="python")
     step = sc.step
+    whole = run_seconds if run_seconds is not None else sc.stop_time - sc.start_time
     results: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="hfv-bench-") as tmp:
         ssp = export_ssp(master, Path(tmp) / f"{sc.name}.ssp", sc.name, 0.0, seconds, step)
         contenders = {
             "(a) floor: bare FMI calls": lambda: _floor(master, seconds, step),
+            "(a) floor + beacon marks": lambda: _floor(master, seconds, step, marks=True),
             "(b) hfv-cosim master, Gauss-Seidel": lambda: _ours(master, seconds, step, "gauss-seidel"),
             "(b) hfv-cosim master, Jacobi": lambda: _ours(master, seconds, step, "jacobi"),
             "(b) ... Gauss-Seidel, streaming result.csv": lambda: _ours(master, seconds, step, "gauss-seidel",
@@ -102,6 +139,8 @@ def measure(scenario: str = "nominal", controller: str | None = None, seconds: f
             "(b) master GS, Python reference": lambda: _ours(python_ref, seconds, step, "gauss-seidel"),
             "(c) fmpy simulate_ssp": lambda: _simulate_ssp(ssp, master, seconds, step),
             "(d) libcosim (libcosimpy)": lambda: _libcosim(ssp, seconds, step),
+            "(e) whole run, FMUs in this process": lambda: _whole(master, whole, step, False),
+            "(e) whole run, supervised child": lambda: _whole(master, whole, step, True),
         }
         failures: dict[str, str] = {}
         for _ in range(repeat):
@@ -121,13 +160,19 @@ def main(args) -> int:
     """Print the table of `measure` with ratios to the floor and real-time factors at the scenario's step."""
 
     sc, _ = prepare(args.scenario, controller=args.controller, build_dir=args.build_dir)
+    whole = args.run_seconds if args.run_seconds is not None else sc.stop_time - sc.start_time
     print(f"benchmark: {sc.name} with {args.controller or sc.controller}, step {sc.step:g} s, "
-          f"{args.seconds:g} simulated s, best of {args.repeat}")
-    figures, failures = measure(args.scenario, args.controller, args.seconds, args.repeat, args.build_dir)
+          f"{args.seconds:g} simulated s ((e): whole runs of {whole:g} s), best of {args.repeat}")
+    figures, failures = measure(args.scenario, args.controller, args.seconds, args.repeat, args.build_dir,
+                                args.run_seconds)
     floor = figures["(a) floor: bare FMI calls"]
     print(f"  {'contender':<38} {'us/step':>9} {'x floor':>8} {'RTF @ 1 kHz':>12}")
     for name, us in figures.items():
         rtf = 1e3 / us if us > 0 else math.nan
         note = f"  failed: {failures[name]}" if name in failures else ""
         print(f"  {name:<38} {us:9.2f} {us / floor:8.2f} {rtf:12.1f}{note}")
+    alone, supervised = figures["(e) whole run, FMUs in this process"], figures["(e) whole run, supervised child"]
+    marks = figures["(a) floor + beacon marks"] - floor
+    print(f"  supervision adds {100 * (supervised / alone - 1):+.1f} % to a whole run of {whole:g} s "
+          f"({(supervised - alone) * whole / sc.step / 1000:+.1f} ms); the beacon marks {marks:+.2f} µs per step")
     return 0

@@ -30,8 +30,8 @@ from ..config.scenario import load_scenario, to_system
 from ..config.uncertainty import load_uncertainty
 from ..engine.interrupt import INTERRUPT, Interrupt
 from ..engine.master import ConfigError, Master
+from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, Limits, run_command
 from ..reporting.results import atomic_file, probe_outputs, write_json
-from .isolation import run_child
 
 if TYPE_CHECKING:
     from distributed.security import Security
@@ -67,18 +67,27 @@ def materialize(sha: str, blob: bytes) -> Path:
 
 
 def run_task(task: dict, *blobs: bytes) -> dict:
-    """Run one campaign sample on this worker, in a child process; returns its row."""
+    """Run one campaign sample on this worker, in a supervised child process; returns its row.
+
+    A child that dies (a signal, exit() inside an FMU, the time or memory limit, the OOM killer)
+    makes a row with that status, the FMU and FMI call it died in, and the simulated time."""
     t0 = time.perf_counter()
     paths = {sha: str(materialize(sha, blob)) for sha, blob in zip(task["fmu_shas"], blobs)}
     row = {"index": task["index"], "parameters": flat_parameters(task["overrides"]), "scheme": task["scheme"],
            "host": os.uname().nodename, "pid": os.getpid()}
-    child = run_child([sys.executable, "-m", "cosim.jobs.campaign_run"], input=json.dumps(dict(task, fmu_paths=paths)),
-                      timeout=task["timeout"])
-    if child.returncode == 0 and child.stdout.strip():
-        row.update(json.loads(child.stdout.strip().splitlines()[-1]))
+    limits = Limits(task["timeout"], task.get("max_memory_mb", DEFAULT_MAX_MEMORY_MB))
+    code, out, err, ending = run_command([sys.executable, "-m", "cosim.jobs.campaign_run"],
+                                         input=json.dumps(dict(task, fmu_paths=paths)), limits=limits)
+    lines = out.strip().splitlines()
+    if ending is not None:
+        fault = ending.as_dict()
+        fault["traceback"] = fault["traceback"][-1500:]  # the innermost frames: a row stays small
+        row.update(status=ending.status, reason=ending.line(), fault=fault)
+    elif lines:
+        row.update(json.loads(lines[-1]))
     else:
-        status, reason = child.failure()
-        row.update(status=status, reason=reason)
+        last = err.strip().splitlines()
+        row.update(status="error", reason=last[-1] if last else f"exit code {code}")
     row["wall_time"] = time.perf_counter() - t0
     return row
 
@@ -193,7 +202,8 @@ def _plan(unc, expanded, seed: int, samples: int, scheme: str) -> dict:
     return {"samples": samples, "parameters": spans, "schemes": schemes}
 
 
-def system_task(sc, system, stop_time: float | None, timeout: float) -> tuple[dict, dict[str, bytes]]:
+def system_task(sc, system, stop_time: float | None, timeout: float,
+                max_memory_mb: float = DEFAULT_MAX_MEMORY_MB) -> tuple[dict, dict[str, bytes]]:
     """What every run of a scenario's system needs on a worker (a task without index, overrides and
     scheme), and the FMUs' contents by sha256."""
     blobs, comp_fmu = {}, {}
@@ -210,7 +220,8 @@ def system_task(sc, system, stop_time: float | None, timeout: float) -> tuple[di
             "commands": [[c.name, c.command, c.applied] for c in sc.system.commands],
             "indicators": sc.system.indicators,
             "start_time": sc.start_time, "stop_time": stop_time if stop_time is not None else sc.stop_time,
-            "step": sc.step, "record_every": sc.record_every, "fmu_shas": sorted(blobs), "timeout": timeout}
+            "step": sc.step, "record_every": sc.record_every, "fmu_shas": sorted(blobs), "timeout": timeout,
+            "max_memory_mb": max_memory_mb}
     return base, blobs
 
 
@@ -218,7 +229,7 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
                  seed: int = 0, workers: int = 2, scheduler: str | None = None, timeout: float = 600.0,
                  stop_time: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
                  progress=None, interrupt: Interrupt = INTERRUPT, dry_run: bool = False,
-                 security: Security | None = None) -> dict:
+                 security: Security | None = None, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB) -> dict:
     """Run (or resume) the campaign into out_dir and return its summary.
 
     security: a `distributed.security.Security` (see `tls_security`) for a tls:// scheduler
@@ -251,7 +262,7 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
     expanded = unc.expand(parameters)
     if dry_run:
         return _plan(unc, expanded, seed, samples, sc.scheme)
-    base, blobs = system_task(sc, system, stop_time, timeout)
+    base, blobs = system_task(sc, system, stop_time, timeout, max_memory_mb)
     shas = base["fmu_shas"]
     key = campaign_key(str(sc.path), controller, seed, stop_time, unc.path.read_text(), shas)
     out_dir = Path(out_dir)

@@ -1,8 +1,8 @@
 """`hfv-cosim compare`: several controllers on the same plant, scenario and master, side by side.
 
-Each controller runs in its own process (`hfv-cosim run`), so a crash, a hang or a
-module clash in one cannot touch the others; each leaves its own result.csv and
-metrics.json. The comparison reads those back and writes comparison.csv,
+Each controller runs in its own process (`hfv-cosim run`, which supervises its FMUs in
+a child of its own), so a crash, a hang or a module clash in one cannot touch the
+others; each leaves its own result.csv and metrics.json, which say where a run died. The comparison reads those back and writes comparison.csv,
 comparison.md (a Table-I-style table, with the scenario's published results beside)
 and overlay figures.
 """
@@ -26,6 +26,7 @@ from ..config import catalog
 from ..config.scenario import load_scenario
 from ..engine.interrupt import INTERRUPT, Interrupt
 from ..engine.master import ConfigError
+from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB
 from ..reporting.results import atomic_file, probe_outputs
 from .isolation import run_child
 
@@ -57,6 +58,9 @@ def _label(controller: str, taken: set[str]) -> str:
     return label
 
 
+BACKSTOP_SECONDS = 60.0  # a run's own supervisor stops it at its time limit; this long after, compare does
+
+
 def _run_one(label: str, controller: str, scenario: str, out_dir: Path, extra: list[str], timeout: float | None,
              build_dir: str, interrupt: Interrupt) -> Entry:
     if interrupt.requested:
@@ -65,8 +69,8 @@ def _run_one(label: str, controller: str, scenario: str, out_dir: Path, extra: l
         stale.unlink(missing_ok=True)  # a child that dies early must not leave the last compare's files tabled
     cmd = [sys.executable, "-m", "cosim.cli", "run", "--scenario", scenario, "--controller", controller,
            "--out", str(out_dir), "--build-dir", build_dir, *extra]
-    child = run_child(cmd, timeout=timeout, env=dict(os.environ, HFV_COSIM_BUILD_DIR=build_dir),
-                      interrupt=interrupt)
+    child = run_child(cmd, timeout=timeout + BACKSTOP_SECONDS if timeout else None,
+                      env=dict(os.environ, HFV_COSIM_BUILD_DIR=build_dir), interrupt=interrupt)
     metrics_file = out_dir / "metrics.json"
     if child.returncode in (0, 1) and metrics_file.exists():  # 1: the run ended early, with its results
         return Entry(label, controller, out_dir, json.loads(metrics_file.read_text()), child.returncode)
@@ -78,7 +82,8 @@ def _run_one(label: str, controller: str, scenario: str, out_dir: Path, extra: l
 def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: float | None = None,
             scheme: str | None = None, stop_time: float | None = None, jobs: int = 1,
             timeout: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
-            progress=None, interrupt: Interrupt = INTERRUPT) -> list[Entry]:
+            progress=None, interrupt: Interrupt = INTERRUPT, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB
+            ) -> list[Entry]:
     """Run every controller on the scenario in its own process and write the comparison into out_dir.
 
     Ctrl-C stops the running children at their next communication point, starts no more,
@@ -94,7 +99,8 @@ def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: fl
     out_dir = Path(out_dir)
     probe_outputs([out_dir / "comparison.csv", out_dir / "comparison.md"])
     extra = []
-    for flag, value in (("--step", step), ("--scheme", scheme), ("--stop-time", stop_time)):
+    for flag, value in (("--step", step), ("--scheme", scheme), ("--stop-time", stop_time), ("--timeout", timeout),
+                        ("--max-memory", max_memory_mb)):
         if value is not None:
             extra += [flag, str(value)]
     taken: set[str] = set()

@@ -1,27 +1,39 @@
 """`hfv-cosim check-controller`: does an FMU obey the controller contract? Every violation, listed.
 
 The contract is the one the system file states ([contract.controller] of
-scenarios/hfv-system.toml by default): FMI 2.0, co-simulation, and every
-contract input and output present as a Real with that causality.
+scenarios/hfv-system.toml by default): FMI 2.0 or 3.0, co-simulation, a binary for
+this platform, and every contract input and output present as a Real with that
+causality. Then a smoke run: a couple of simulated seconds of a scenario with the FMU
+as its controller, supervised with a time limit. It must instantiate, initialize and
+step, and its outputs must stay finite; a crash, a hang, a Discard, an Error or a
+non-finite output is a violation, said with the FMU and call it happened in.
 """
 
 from __future__ import annotations
 
+import math
+import tempfile
 import zipfile
 from pathlib import Path
 
+import numpy as np
 from fmpy import read_model_description
 
-from plant_fmu.fmi2_ctypes import archive_problem
+from plant_fmu.fmi2_ctypes import fmu_problem
 
-from ..engine.master import FMI_VERSIONS, NATIVE_PLATFORMS, Contract, type_of
+from ..config import catalog
+from ..config.scenario import load_scenario
+from ..engine.interrupt import INTERRUPT, Interrupt
+from ..engine.master import FMI_VERSIONS, NATIVE_PLATFORMS, ConfigError, Contract, type_of
+from ..engine.supervisor import Limits
+from .run import run_scenario
 
 
 def violations(fmu: Path | str, contract: Contract) -> list[str]:
     """What keeps the FMU from serving as the controller; [] when it obeys the contract."""
 
     fmu = Path(fmu)
-    problem = archive_problem(fmu)
+    problem = fmu_problem(fmu)
     if problem:
         return [f"{fmu.name}: {problem}"]
     try:
@@ -51,3 +63,33 @@ def violations(fmu: Path | str, contract: Contract) -> list[str]:
             if type_of(v) != "Real":
                 found.append(f"'{name}' has type {v.type}, the contract needs Real (Float64)")
     return [f"{fmu.name}: {f}" for f in found]
+
+
+def smoke_violations(fmu: Path | str, contract: Contract, scenario: str = "nominal", seconds: float = 2.0,
+                     limits: Limits = Limits(), build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
+                     interrupt: Interrupt = INTERRUPT) -> tuple[list[str], str]:
+    """Run `seconds` of the scenario with the FMU as its controller, supervised: (violations, what the run did)."""
+    sc = load_scenario(scenario)
+    stop = min(sc.stop_time, sc.start_time + seconds)
+    what = f"smoke run ({stop - sc.start_time:g} s of {sc.name})"
+    with tempfile.TemporaryDirectory(prefix="hfv-cosim-smoke-") as tmp:
+        try:
+            out = run_scenario(sc, tmp, controller=str(fmu), stop_time=stop, build_dir=build_dir, figures=False,
+                               record_every=1, limits=limits, interrupt=interrupt)
+        except ConfigError as exc:  # refused to instantiate or initialize, or its variables do not fit the system
+            return [f"{what}: {str(exc).splitlines()[0]}"], what
+    r = out.result
+    found = []
+    if r.status != "ok":
+        found.append(f"{what}: {r.status}: {r.reason}")
+    for name in contract.outputs:
+        column = f"controller.{name}"
+        if column in r.names:
+            y = r.series(column)
+            bad = np.flatnonzero(~np.isfinite(y))
+            if len(bad):
+                found.append(f"{what}: output {name} is {y[bad[0]]} at t = {r.time[bad[0]]:.6g} s")
+    us = out.metrics.get("us_per_step")
+    done = (f"{what}: {r.steps} steps, outputs finite" + (f", {us:.1f} µs per step" if us and math.isfinite(us)
+                                                          else ""))
+    return [f"{Path(fmu).name}: {v}" for v in found], done

@@ -1,7 +1,10 @@
 """`hfv-cosim gate`: run a scenario with a controller and pass only if the error bounds hold.
 
 Writes a JUnit XML report (one test case for the run, one per bound) that CI
-systems display; the exit code is 0 only when every case passes.
+systems display; the exit code is 0 only when every case passes. A run whose
+process died (crashed, timed out, ran out of memory) is an `<error>` of the run's
+case, and the bounds it never reached are `<skipped>` with the reason; a run that
+ended early by itself (a Discard, an Error status) or an exceeded bound is a `<failure>`.
 """
 
 from __future__ import annotations
@@ -13,22 +16,35 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+from ..engine.supervisor import DIED
 from ..reporting.results import atomic_file
 
 
 @dataclass
 class Case:
+    """One JUnit test case; `kind` says how a case that did not pass is reported: failure, error or skipped."""
+
     name: str
     passed: bool
     message: str
     seconds: float = 0.0
+    kind: str = "failure"
+    error_type: str = ""  # of an error: what happened to the process (crashed, timeout, out of memory)
+
+    @property
+    def label(self) -> str:
+        return "PASS" if self.passed else {"failure": "FAIL", "error": "ERROR", "skipped": "SKIP"}[self.kind]
 
 
 def cases(metrics: dict, bounds: dict[str, float]) -> list[Case]:
     """The run must end ok; for each tracked signal NAME, max |NAME~| <= bound."""
-    out = [Case("run completes", metrics["status"] == "ok",
-                "ok" if metrics["status"] == "ok" else f"{metrics['status']}: {metrics.get('reason', '')}",
-                metrics.get("wall_time", 0.0))]
+    status = metrics["status"]
+    message = "ok" if status == "ok" else f"{status}: {metrics.get('reason', '')}"
+    if status in DIED:
+        out = [Case("run completes", False, message, metrics.get("wall_time", 0.0), kind="error", error_type=status)]
+        return out + [Case(f"max |{name}~| <= {bound:g}", False, f"not judged: the run {status} "
+                           f"({metrics.get('reason', '')})", kind="skipped") for name, bound in bounds.items()]
+    out = [Case("run completes", status == "ok", message, metrics.get("wall_time", 0.0))]
     for name, bound in bounds.items():
         lo, hi = metrics.get(f"{name}_err_min", math.nan), metrics.get(f"{name}_err_max", math.nan)
         worst = max(abs(lo), abs(hi)) if math.isfinite(lo) and math.isfinite(hi) else math.nan
@@ -39,21 +55,25 @@ def cases(metrics: dict, bounds: dict[str, float]) -> list[Case]:
 
 
 def junit_xml(suite: str, all_cases: list[Case]) -> str:
-    """A JUnit XML report of the cases."""
-    failures = sum(not c.passed for c in all_cases)
+    """A JUnit XML report of the cases: <failure>, <error> or <skipped> in each case that did not pass."""
+    count = {k: sum(not c.passed and c.kind == k for c in all_cases) for k in ("failure", "error", "skipped")}
     total = sum(c.seconds for c in all_cases)
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
-             f'<testsuites name="hfv-cosim" tests="{len(all_cases)}" failures="{failures}" time="{total:.3f}">',
-             f'  <testsuite name={quoteattr(suite)} tests="{len(all_cases)}" failures="{failures}" errors="0" '
-             f'skipped="0" time="{total:.3f}" timestamp="{time.strftime("%Y-%m-%dT%H:%M:%S")}" '
-             f'hostname={quoteattr(platform.node())}>']
+             f'<testsuites name="hfv-cosim" tests="{len(all_cases)}" failures="{count["failure"]}" '
+             f'errors="{count["error"]}" skipped="{count["skipped"]}" time="{total:.3f}">',
+             f'  <testsuite name={quoteattr(suite)} tests="{len(all_cases)}" failures="{count["failure"]}" '
+             f'errors="{count["error"]}" skipped="{count["skipped"]}" time="{total:.3f}" '
+             f'timestamp="{time.strftime("%Y-%m-%dT%H:%M:%S")}" hostname={quoteattr(platform.node())}>']
     for c in all_cases:
         head = f'    <testcase classname={quoteattr(suite)} name={quoteattr(c.name)} time="{c.seconds:.3f}"'
         if c.passed:
             lines.append(head + f'><system-out>{_escape(c.message)}</system-out></testcase>')
+        elif c.kind == "skipped":
+            lines += [head + ">", f'      <skipped message={quoteattr(c.message)}/>', "    </testcase>"]
         else:
-            lines += [head + ">", f'      <failure message={quoteattr(c.message)}>{_escape(c.message)}</failure>',
-                      "    </testcase>"]
+            kind = (c.error_type or "error") if c.kind == "error" else "bound"
+            lines += [head + ">", f'      <{c.kind} message={quoteattr(c.message)} type={quoteattr(kind)}>'
+                      f'{_escape(c.message)}</{c.kind}>', "    </testcase>"]
     lines += ["  </testsuite>", "</testsuites>", ""]
     return "\n".join(lines)
 

@@ -171,7 +171,9 @@ def agreement(cosim: dict, linear: dict) -> dict[str, float | None]:
     out = {}
     for kind, lin in linear.items():
         m = cosim[kind]
-        if lin is None or m["beyond_range"]:
+        if m["margin"] is None:  # the co-simulated search ended on a trial that died
+            out[kind] = None
+        elif lin is None or m["beyond_range"]:
             out[kind] = None if (lin is None) == m["beyond_range"] else math.inf
         else:
             out[kind] = abs(m["margin"] - lin) / abs(lin)

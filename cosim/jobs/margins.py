@@ -18,9 +18,11 @@ from ..config import catalog
 from ..config.scenario import load_scenario, to_system
 from ..engine.interrupt import INTERRUPT, Interrupt, Interrupted
 from ..engine.master import ConfigError, Master
+from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, DIED
 from ..reporting.margin_figures import write_margin_figures
 from ..reporting.results import probe_outputs, write_json
 from .campaign import _client, run_task, system_task
+from .gate import Case
 from .linear_margins import LQR_GAINS, SampledLoop, agreement, linear_margins
 
 CHANNELS = ("Phi", "delta_e")
@@ -86,9 +88,12 @@ class Search:
     unstable: float | None = None
     why: str = ""
     trials: list[dict] = field(default_factory=list)
+    fault: str = ""  # a trial whose process died (crashed, timed out, out of memory): the search cannot go on
 
     def propose(self) -> float | None:
         """The next value to try, or None when the search is done."""
+        if self.fault:
+            return None
         if self.unstable is None:
             if self.stable == self.limit:
                 return None  # stable over the whole range
@@ -99,8 +104,10 @@ class Search:
             return None
         return (self.stable + self.unstable) / 2
 
-    def feed(self, value: float, stable: bool, why: str) -> None:
-        if stable:
+    def feed(self, value: float, stable: bool, why: str, died: bool = False) -> None:
+        if died:  # not an instability: a finding about an FMU, and the margin stays unknown
+            self.fault = f"the trial at {value:g} {UNITS[self.kind]} {why}"
+        elif stable:
             self.stable = value
         else:
             self.unstable, self.why = value, why
@@ -109,12 +116,14 @@ class Search:
         return trial_overrides(self.channel, self.kind, value)
 
     def result(self) -> dict:
-        """The margin: the largest value found stable, or '> limit' when the loop held over the whole range."""
-        beyond = self.unstable is None
-        return {"margin": self.stable, "beyond_range": beyond, "unit": UNITS[self.kind],
+        """The margin: the largest value found stable, or '> limit' when the loop held over the whole range, or
+        unknown when a trial's process died."""
+        beyond = self.unstable is None and not self.fault
+        text = (f"{'<' if self.limit < 0 else '>'} {self.limit:g} {UNITS[self.kind]}" if beyond
+                else f"{self.stable:.2f} {UNITS[self.kind]}")
+        return {"margin": None if self.fault else self.stable, "beyond_range": beyond, "unit": UNITS[self.kind],
                 "first_unstable": self.unstable, "why_unstable": self.why, "trials": len(self.trials),
-                "text": (f"{'<' if self.limit < 0 else '>'} {self.limit:g} {UNITS[self.kind]}" if beyond
-                         else f"{self.stable:.2f} {UNITS[self.kind]}")}
+                "fault": self.fault or None, "text": "unknown (a trial died)" if self.fault else text}
 
 
 def trial_overrides(channel: str, kind: str, value: float) -> dict:
@@ -139,8 +148,8 @@ def _positive(name: str, value: float) -> None:
         raise ConfigError(f"{name} must be positive and finite, got {value}")
 
 
-def _prepare(scenario, controller, channels, stop_time, step, scheme, criterion, timeout, build_dir, interrupt,
-             overrides=None):
+def _prepare(scenario, controller, channels, stop_time, step, scheme, criterion, timeout, max_memory_mb, build_dir,
+             interrupt, overrides=None):
     """The scenario (with the overrides), its system checked, and the task every trial starts from."""
     sc = load_scenario(scenario)
     changes = {k: v for k, v in (("step", step), ("scheme", scheme), ("stop_time", stop_time)) if v is not None}
@@ -154,11 +163,24 @@ def _prepare(scenario, controller, channels, stop_time, step, scheme, criterion,
     if plant is None or any(f"k_{c}" not in plant.vars or f"delay_{c}" not in plant.vars for c in channels):
         raise ConfigError(f"{sc.system.path}: the system's 'plant' has no loop-break parameters "
                           f"(k_<channel>, delay_<channel>)")
-    base, blobs = system_task(sc, system, None, timeout)
+    base, blobs = system_task(sc, system, None, timeout, max_memory_mb)
     signals = [[t.name, t.signal, t.reference] for t in sc.system.tracking] + [["Q", "plant.Q", None]]
     base["envelopes"] = {"signals": signals, "windows": criterion.windows(sc.start_time, sc.stop_time)}
     base["scheme"] = sc.scheme
     return sc, system, master, plant, base, blobs
+
+
+def margin_case_names(min_gain_db: float | None, min_delay_ms: float | None,
+                      channels: tuple[str, ...] = CHANNELS) -> list[tuple[str, str, str, float]]:
+    """The gate's cases of the margin bounds: (name, channel, kind, value at the bound) each."""
+    wanted = []
+    for ch in channels:
+        if min_gain_db is not None:
+            wanted += [(f"{ch} upper gain margin >= {min_gain_db:g} dB", ch, "gain_up", min_gain_db),
+                       (f"{ch} lower gain margin <= -{min_gain_db:g} dB", ch, "gain_down", -min_gain_db)]
+        if min_delay_ms is not None:
+            wanted.append((f"{ch} delay margin >= {min_delay_ms:g} ms", ch, "delay", min_delay_ms))
+    return wanted
 
 
 def check_margins(scenario: str, controller: str, min_gain_db: float | None, min_delay_ms: float | None,
@@ -166,35 +188,37 @@ def check_margins(scenario: str, controller: str, min_gain_db: float | None, min
                   stop_time: float | None = None, step: float | None = None, scheme: str | None = None,
                   criterion: Criterion = Criterion(), timeout: float = 600.0,
                   build_dir: Path | str = catalog.DEFAULT_BUILD_DIR, security=None,
-                  interrupt: Interrupt = INTERRUPT) -> list[tuple[str, bool, str]]:
+                  interrupt: Interrupt = INTERRUPT, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB) -> list[Case]:
     """For a gate: is the loop stable at the required margins? One trial per channel and margin, at the bound
-    (+X dB, -X dB, Y ms): (case name, passed, message) each. It shows stability at the bound, which is the
-    margin being at least the bound for a loop that loses stability once; a loop unstable in a band below
-    the bound and stable again at it (docs/margins.md shows SACD near one) would pass."""
+    (+X dB, -X dB, Y ms): a JUnit case each. It shows stability at the bound, which is the margin being at least
+    the bound for a loop that loses stability once; a loop unstable in a band below the bound and stable again
+    at it (docs/margins.md shows SACD near one) would pass. A trial whose process died is an error of its case
+    (the nominal trial's: of every case), not an instability."""
     for name, value in (("the gain margin bound", min_gain_db), ("the delay margin bound", min_delay_ms)):
         if value is not None:
             _positive(name, value)
     sc, _, _, _, base, blobs = _prepare(scenario, controller, channels, stop_time, step, scheme, criterion, timeout,
-                                        build_dir, interrupt)
-    wanted = []  # (case name, kind, value at the bound)
-    for ch in channels:
-        if min_gain_db is not None:
-            wanted += [(f"{ch} upper gain margin >= {min_gain_db:g} dB", ch, "gain_up", min_gain_db),
-                       (f"{ch} lower gain margin <= -{min_gain_db:g} dB", ch, "gain_down", -min_gain_db)]
-        if min_delay_ms is not None:
-            wanted.append((f"{ch} delay margin >= {min_delay_ms:g} ms", ch, "delay", min_delay_ms))
+                                        max_memory_mb, build_dir, interrupt)
+    wanted = margin_case_names(min_gain_db, min_delay_ms, channels)
     with _Trials(workers, scheduler, security, base, blobs, interrupt) as trials:
         rows = trials.run([{}] + [trial_overrides(ch, kind, value) for _, ch, kind, value in wanted])
     nominal, rows = rows[0], rows[1:]
     ok, why = criterion.judge(nominal)
     out = []
     for (name, _, kind, value), row in zip(wanted, rows):
-        if not ok:
-            out.append((name, False, f"the nominal loop is not stable ({why})"))
-            continue
-        stable, why_not = criterion.judge(row, nominal.get("envelopes"))
         unit = UNITS[kind]
-        out.append((name, stable, f"stable at {value:g} {unit}" if stable else f"unstable at {value:g} {unit}: {why_not}"))
+        if nominal.get("status") in DIED:
+            out.append(Case(name, False, f"the nominal loop's trial {nominal['status']}: {nominal.get('reason', '')}",
+                            kind="error", error_type=nominal["status"]))
+        elif not ok:
+            out.append(Case(name, False, f"the nominal loop is not stable ({why})"))
+        elif row.get("status") in DIED:
+            out.append(Case(name, False, f"the trial at {value:g} {unit} {row['status']}: {row.get('reason', '')}",
+                            kind="error", error_type=row["status"]))
+        else:
+            stable, why_not = criterion.judge(row, nominal.get("envelopes"))
+            out.append(Case(name, stable, f"stable at {value:g} {unit}" if stable
+                            else f"unstable at {value:g} {unit}: {why_not}"))
     return out
 
 
@@ -205,11 +229,13 @@ def find_margins(scenario: str = "small-step", controller: str = "lqr", channels
                  max_delay_ms: float = 500.0, criterion: Criterion = Criterion(), timeout: float = 600.0,
                  build_dir: Path | str = catalog.DEFAULT_BUILD_DIR, progress=None, figures: bool = True,
                  security=None, interrupt: Interrupt = INTERRUPT, linear: bool = False,
-                 overrides: dict[str, dict] | None = None) -> dict:
+                 overrides: dict[str, dict] | None = None, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB) -> dict:
     """Find the margins and write margins.json, margins.md and a figure per channel into out_dir.
 
     linear: also compute them by linear analysis of the sampled-data loop (LQR controllers only;
     linear_margins.py) and set both side by side. overrides: {fmu: {variable: value}} for every trial.
+    A trial whose process dies (crashed, timed out, out of memory) ends its search with the margin unknown;
+    `summary["faults"]` lists them, and a nominal trial that dies is the only one.
     """
     unknown = [c for c in channels if c not in CHANNELS]
     if unknown or not channels:
@@ -218,7 +244,8 @@ def find_margins(scenario: str = "small-step", controller: str = "lqr", channels
                         ("the gain range", max_gain_db), ("the delay range", max_delay_ms)):
         _positive(name, value)
     sc, system, master, plant, base, blobs = _prepare(scenario, controller, channels, stop_time, step, scheme,
-                                                      criterion, timeout, build_dir, interrupt, overrides)
+                                                      criterion, timeout, max_memory_mb, build_dir, interrupt,
+                                                      overrides)
     linear_loop = None
     if linear:
         controller_fmu = master.fmus.get("controller")
@@ -246,6 +273,13 @@ def find_margins(scenario: str = "small-step", controller: str = "lqr", channels
         try:
             nominal = trials.run([{}])[0]
             ok, why = criterion.judge(nominal)
+            if nominal.get("status") in DIED:  # a finding about an FMU: written down, no search
+                summary = {"controller": controller, "scenario": sc.name, "nominal": nominal,
+                           "faults": [f"the nominal trial {nominal['status']}: {nominal.get('reason', '')}"]}
+                write_json(out_dir / "margins.json", summary)
+                (out_dir / "margins.md").write_text(f"# Margins of {controller} on {sc.name}\n\nNone: "
+                                                    f"{summary['faults'][0]}\n")
+                return summary
             if not ok:
                 raise ConfigError(f"the nominal loop of {controller} on {sc.name} is not stable by the criterion "
                                   f"({why}): there are no margins to find")
@@ -258,9 +292,12 @@ def find_margins(scenario: str = "small-step", controller: str = "lqr", channels
                 rows = trials.run([s.overrides(v) for s, v in batch])
                 for (s, value), row in zip(batch, rows):
                     stable, why = criterion.judge(row, nominal.get("envelopes"))
+                    died = row.get("status") in DIED
+                    if died:
+                        why = f"{row['status']}: {row.get('reason', '')}"
                     s.trials.append({"value": value, "stable": stable, "why": why, "status": row.get("status"),
                                      "envelopes": row.get("envelopes"), "wall_time": row.get("wall_time")})
-                    s.feed(value, stable, why)
+                    s.feed(value, stable, why, died)
                 done += len(batch)
                 if progress:
                     progress(done, max(estimate, done + len(batch)), f"{done} trials")
@@ -282,6 +319,7 @@ def find_margins(scenario: str = "small-step", controller: str = "lqr", channels
         "nominal": {"envelopes": nominal.get("envelopes")},
         "margins": {c: {s.kind: s.result() for s in searches if s.channel == c} for c in channels},
         "trials": {f"{s.channel}.{s.kind}": s.trials for s in searches},
+        "faults": [f"{s.channel} {s.kind.replace('_', ' ')}: {s.fault}" for s in searches if s.fault],
         "elapsed": elapsed, "workers": workers if scheduler is None else scheduler,
     }
     if linear_loop is not None:
@@ -372,11 +410,14 @@ def markdown_table(summary: dict) -> str:
                                                 else f" ({100 * diff:.1f} %)")
                 cells.append(text + note)
             lines.append(f"| {ch} | " + " | ".join(cells) + " |")
+    if summary.get("faults"):
+        lines += ["", "Searches stopped by a trial whose process died (a finding about an FMU, not an instability):",
+                  ""] + [f"- {f}" for f in summary["faults"]]
     lines += ["", "Beyond each margin (the first unstable trial):", ""]
     for ch, m in summary["margins"].items():
         for kind in KINDS:
             r = m[kind]
-            if not r["beyond_range"]:
+            if not r["beyond_range"] and r["first_unstable"] is not None:
                 lines.append(f"- {ch} {kind.replace('_', ' ')}: at {r['first_unstable']:.2f} {r['unit']}: "
                              f"{r['why_unstable']}")
     return "\n".join(lines) + "\n"

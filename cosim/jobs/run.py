@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import math
 import platform
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -11,9 +12,11 @@ from ..config import catalog
 from ..config.scenario import Scenario, load_scenario, to_system
 from ..engine.interrupt import INTERRUPT, Interrupt, Interrupted
 from ..engine.master import SCHEMES, ConfigError, Master, RunResult
+from ..engine.recording import SeriesKeeper
+from ..engine.supervisor import Ending, Limits, Supervised
 from ..reporting.figures import check_recorded, write_figures
 from ..reporting.metrics import MetricsStream
-from ..reporting.results import CsvStream, probe_outputs, write_json
+from ..reporting.results import CsvStream, append_rows, probe_outputs, read_csv_blocks, write_json
 
 KEEP_ROWS = 1 << 17  # rows a run keeps in memory for its figures; every row still goes to result.csv
 
@@ -83,14 +86,18 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                  figures: bool = True, progress=None, record_every: int | None = None,
                  overrides: dict[str, dict] | None = None, also_writes: list[Path] = (),
                  interrupt: Interrupt = INTERRUPT, overrides_source: str = "overrides",
-                 plant: str | None = None) -> RunOutput:
+                 plant: str | None = None, limits: Limits | None = Limits(), prepared=None) -> RunOutput:
     """Run a scenario and write result.csv (as the run goes), metrics.json and the figures into out_dir.
 
     Every output path, and `also_writes` (files the caller writes afterwards), is probed
     before the first step, so a bad one fails in a second rather than after the run.
+    The FMUs run in a supervised child process with these `limits` (cosim/engine/supervisor.py):
+    if it dies, the run's status says how (crashed, timeout, out of memory) and where, and the
+    files hold what it had written. limits=None: the FMUs run in this process (a benchmark's way).
+    prepared: the (scenario, master) of an earlier `prepare` with the same arguments.
     """
-    sc, master = prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every, overrides,
-                         overrides_source, interrupt, plant)
+    sc, master = prepared or prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every,
+                                     overrides, overrides_source, interrupt, plant)
     out_dir = Path(out_dir)
     fig_defs = sc.system.figures if figures else []
     csv_path, metrics_path = out_dir / "result.csv", out_dir / "metrics.json"
@@ -105,23 +112,33 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                                                              f"{csv_path.name}.part", **about})
     csv = CsvStream(csv_path)
     stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
+    sup = Supervised(limits, interrupt, progress=_time_progress(progress, sc.stop_time)) if limits else None
 
     def abort() -> None:  # a second Ctrl-C: what was flushed becomes result.csv; nothing is left in $TMPDIR
+        where = ""
+        if sup is not None:
+            sup.kill()
+            where = f" while {sup.beacon.read().where()}" if sup.beacon else ""
+            sup.close()
         csv.close()
         if csv.part.exists():
             csv.part.replace(csv_path)
         if not metrics_written:
-            write_json(metrics_path, {"status": "interrupted", "reason": "aborted by a second Ctrl-C; result.csv "
-                                                                         "holds the rows written until then", **about})
+            write_json(metrics_path, {"status": "interrupted", "reason": f"aborted by a second Ctrl-C{where}; "
+                                                                         "result.csv holds the rows written until "
+                                                                         "then", **about})
         master.remove_unpacked()
 
     metrics_written = False
-
+    run_args = (sc.stop_time, sc.step, sc.scheme, sc.start_time, sc.record_every)
     interrupt.on_abort(abort)
     try:
-        result = master.run(sc.stop_time, sc.step, sc.scheme, sc.start_time, sc.record_every, progress,
-                            sinks=[csv, stream], keep_rows=KEEP_ROWS, interrupt=interrupt)
-        files = [csv.finish()]
+        if sup is None:
+            result = master.run(*run_args, progress, sinks=[csv, stream], keep_rows=KEEP_ROWS, interrupt=interrupt)
+            metrics = stream.metrics(result)
+        else:
+            result, metrics = _supervised(sup, master, sc, run_args, csv, stream)
+        files = [csv.finish()] if csv.part.exists() else []
     except BaseException as exc:  # nothing was simulated (a refused FMU, Ctrl-C before the first step)
         status = "interrupted" if isinstance(exc, (Interrupted, KeyboardInterrupt)) else "error"
         write_json(metrics_path, {"status": status, "reason": str(exc).strip().split("\n")[0], **about})
@@ -129,7 +146,8 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
         raise
     finally:
         csv.close()
-    metrics = stream.metrics(result)
+        if sup is not None:
+            sup.close()
     metrics.update(about, log=result.log[-50:])
     files.append(write_json(metrics_path, metrics))
     metrics_written = True
@@ -140,3 +158,66 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                                                             f"step {sc.step:g} s",
                            stop=lambda: interrupt.presses > pressed)
     return RunOutput(result, metrics, files, interrupted=interrupt.requested)
+
+
+def _time_progress(progress, stop_time: float):
+    """The supervisor reports the simulated time it reads in the beacon; a progress bar wants (done, total)."""
+    if progress is None:
+        return None
+
+    def report(t: float) -> None:
+        if math.isfinite(t):
+            progress(t, stop_time)
+
+    return report
+
+
+def _supervised(sup: Supervised, master: Master, sc: Scenario, run_args: tuple, csv: CsvStream,
+                stream: MetricsStream) -> tuple[RunResult, dict]:
+    """The run in a supervised child: its result and metrics, or, if it died, those of the rows it had written."""
+
+    def work(beacon, intr) -> tuple[RunResult, dict]:
+        result = master.run(*run_args, sinks=[csv, stream], keep_rows=KEEP_ROWS, interrupt=intr, beacon=beacon)
+        csv.close()
+        return result, stream.metrics(result)
+
+    outcome = sup.fork(work).wait()
+    ending = outcome.ending
+    if ending is None:
+        return outcome.value
+    if outcome.value is not None:  # out of time, but it stopped at its next communication point with everything
+        result, metrics = outcome.value
+    else:  # every row it recorded: those flushed to result.csv.part, and those still in the beacon's block
+        append_rows(csv.part, *sup.beacon.pending_rows())
+        result = _partial_result(csv.part, sc, ending, [f"{c}.{v}" for c, v in master.record])
+        stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
+        stream.begin(result.names)
+        for _, times, values in read_csv_blocks(csv.part) if csv.part.exists() else ():
+            stream.write(times, values)
+        metrics = stream.metrics(result)
+    result.status, result.reason = ending.status, ending.line()
+    metrics.update(status=result.status, reason=result.reason, fault=ending.as_dict(),
+                   rows_kept_to=float(result.time[-1]) if len(result.time) else None,
+                   peak_memory_mb=outcome.peak_memory_mb)
+    return result, metrics
+
+
+def _partial_result(part: Path, sc: Scenario, ending: Ending, names: list[str]) -> RunResult:
+    """A RunResult of the rows a dead run had flushed to result.csv.part (thinned like a live run's series);
+    `names`: the recorded columns, for a run that died before it wrote any."""
+    keeper = SeriesKeeper(KEEP_ROWS)
+    if part.exists():
+        with open(part) as f:
+            header = f.readline()
+        names = header.rstrip("\n").split(",")[1:] if header.endswith("\n") else names
+    keeper.begin(names)
+    for _, times, values in read_csv_blocks(part) if part.exists() else ():
+        keeper.write(times, values)
+    times, values = keeper.series()
+    last = ending.last_point()
+    end = last if last is not None else sc.start_time
+    return RunResult(names=names, time=times, values=values.reshape(len(times), len(names)), status=ending.status,
+                     reason=ending.line(), steps=int(round((end - sc.start_time) / sc.step)),
+                     start_time=sc.start_time, end_time=end, stop_time=sc.stop_time, step=sc.step, scheme=sc.scheme,
+                     wall_time=ending.seconds, loop_time=math.nan, recorded=keeper.seen,
+                     kept_every=keeper.stride)

@@ -38,6 +38,8 @@ def write_margin_figures(summary: dict, out_dir: Path | str) -> list[Path]:
                     ax.plot(t["value"], y if math.isfinite(y) else finite_top, "o",
                             color="tab:green" if t["stable"] else "tab:red")
                 m = margins[kind]
+                if m["margin"] is None:  # a trial died: no margin to mark
+                    continue
                 ax.axvline(m["margin"], color="tab:blue", ls="--", lw=1)
                 ax.annotate(m["text"], (m["margin"], growth_limit), textcoords="offset points", xytext=(4, 8),
                             color="tab:blue", fontsize=8)

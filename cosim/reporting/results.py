@@ -68,6 +68,74 @@ class CsvStream:
             self._f = None
 
 
+def read_csv_blocks(path: Path | str, rows: int = 1 << 16) -> Iterator[tuple[list[str], np.ndarray, np.ndarray]]:
+    """A result.csv (or the `.part` of a run that died) in blocks of rows: (names, times, values) each.
+
+    Memory stays bounded whatever the file's length. A last line cut short (the process died in
+    the middle of a write) is left out, and so is anything after it.
+    """
+    with open(path) as f:
+        header = f.readline()
+        if not header.endswith("\n"):
+            return
+        names = header.rstrip("\n").split(",")[1:]
+        width = len(names) + 1
+        done = False
+        while not done:
+            lines = []
+            for line in f:
+                if not line.endswith("\n") or line.count(",") != width - 1:
+                    done = True
+                    break
+                lines.append(line)
+                if len(lines) == rows:
+                    break
+            else:
+                done = True
+            if lines:
+                try:
+                    data = np.array([[float(x) for x in line.split(",")] for line in lines]).reshape(-1, width)
+                except ValueError:  # a damaged line: what came before it is what there is
+                    return
+                yield names, data[:, 0], data[:, 1:]
+
+
+def append_rows(part: Path | str, times: np.ndarray, values: np.ndarray) -> int:
+    """Append to a streamed result.csv.part the rows a dead run had recorded but not yet written: those later
+    than its last complete line. A last line cut short is cut off first. Returns the rows appended."""
+    part = Path(part)
+    if not part.exists() or len(times) == 0:
+        return 0
+    with open(part, "r+b") as f:
+        size = f.seek(0, os.SEEK_END)
+        pos = max(0, size - (1 << 20))  # a row is a few kB at most: its last complete line is in here
+        f.seek(pos)
+        tail = f.read()
+        cut = tail.rfind(b"\n")
+        if cut < 0:
+            return 0  # not even a whole header
+        end = pos + cut + 1
+        f.truncate(end)
+        lines = tail[:cut].split(b"\n")
+        last_time = -math.inf
+        if len(lines) > 1 or pos > 0:  # the last complete line is a row, not the header
+            try:
+                last_time = float(lines[-1].split(b",")[0])
+            except ValueError:
+                last_time = -math.inf
+        keep = times > last_time
+        if not keep.any():
+            return 0
+        width = values.shape[1] + 1
+        fmt = ",".join(["%.17g"] * width)
+        rows = np.column_stack([times[keep], values[keep]]).tolist()
+        f.seek(end)
+        f.write("".join([fmt % tuple(r) + "\n" for r in rows]).encode())
+        f.flush()
+        os.fsync(f.fileno())
+        return int(keep.sum())
+
+
 def write_csv(path: Path | str, result: RunResult) -> Path:
     """A finished result's series as result.csv (the format `CsvStream` writes as a run goes)."""
     csv = CsvStream(path)

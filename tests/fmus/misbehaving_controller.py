@@ -1,32 +1,48 @@
 """Template of the test controller FMUs that misbehave on purpose (conftest.test_fmu builds them).
 
-MODE: "crash" kills its process at t = 0.5 s, "discard" refuses to go on at t = 0.5 s, "hang" sleeps
-there, "half" has no delta_e output (it breaks the contract). The builder gives each mode its own
-module and class name, since two Python FMUs with one module name cannot share a process.
+MODE, from FAULT_TIME on (0.5 s for the first four, 0.2 s for the others):
+- "crash" aborts its process; "discard" refuses to go on; "hang" sleeps for an hour;
+  "half" has no delta_e output (it breaks the contract);
+- "segv" reads address 0 in `do_step` (a segmentation fault, as a buggy native call makes);
+- "sigbus", "sigfpe" raise those signals in `do_step`, as a bad memory map or an integer division by
+  zero in native code would;
+- "abort-init" calls abort() while it is instantiated;
+- "exit0" ends its process with os._exit(0), mid-run;
+- "spin" loops forever inside `do_step`;
+- "leak" allocates 8 MB more at every step and keeps it;
+- "nan" outputs NaN commands.
+The builder gives each mode its own module and class name, since two Python FMUs with one module
+name cannot share a process.
 """
 
+import ctypes
 import os
+import signal
 import time
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Real
 from pythonfmu.enums import Fmi2Status
 
 MODE = "crash"
+FAULT_TIME = 0.5 if MODE in ("crash", "discard", "hang", "half") else 0.2
 INPUTS = ("V", "h", "gamma", "theta", "Q", "V_ref", "V_ref_dot", "h_ref", "h_ref_dot", "h_ref_ddot")
 
 
 class MisbehavingController(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        if MODE == "abort-init" and kwargs["instance_name"] != "dummyInstance":  # not when pythonfmu builds it
+            os.abort()
         for name in INPUTS:
             setattr(self, name, 0.0)
             self.register_variable(Real(name, causality=Fmi2Causality.input))
         self.Phi, self.delta_e = 0.268061, 0.21892
         for name in ("Phi",) if MODE == "half" else ("Phi", "delta_e"):
             self.register_variable(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact))
+        self.hoard = []
 
     def do_step(self, current_time, step_size):
-        if current_time >= 0.5:
+        if current_time >= FAULT_TIME - 1e-9:
             if MODE == "crash":
                 os.abort()  # what a segfaulting native controller does to its host
             if MODE == "hang":
@@ -34,4 +50,17 @@ class MisbehavingController(Fmi2Slave):
             if MODE == "discard":
                 self.log("test controller gives up at t = 0.5 s", Fmi2Status.discard)
                 return False
+            if MODE == "segv":
+                ctypes.string_at(0)
+            if MODE in ("sigbus", "sigfpe"):
+                os.kill(os.getpid(), signal.SIGBUS if MODE == "sigbus" else signal.SIGFPE)
+            if MODE == "exit0":
+                os._exit(0)
+            if MODE == "spin":
+                while True:
+                    pass
+            if MODE == "leak":
+                self.hoard.append(bytearray(b"x" * (8 << 20)))
+            if MODE == "nan":
+                self.Phi = self.delta_e = float("nan")
         return True

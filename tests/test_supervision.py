@@ -1,0 +1,345 @@
+"""A flight computer (or a plant) that crashes, hangs, exits or eats memory is a finding, never fatal.
+
+Every fault FMU here is real (pythonfmu FMUs from tests/fmus/misbehaving_controller.py, native ones
+built from tests/c/fault_fmu.c) and goes through the real command line in its own process: run, gate
+(with its JUnit report), check-controller, compare, a margins gate and a small campaign. Each must
+end with its documented exit code and one line that names the FMU, the FMI call and the time, and
+leave its files. Then the good controllers still pass their gates.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+
+from .conftest import ROOT, assert_no_fatal_output
+from .fmus.fault_fmu import build_fault_fmu, controller_variables, copy_variables
+
+TRIM_INPUTS = {"V": 7700.0, "h": 85000.0, "gamma": 0.0, "theta": 0.0287262, "Q": 0.0, "V_ref": 7700.0,
+               "V_ref_dot": 0.0, "h_ref": 85000.0, "h_ref_dot": 0.0, "h_ref_ddot": 0.0}
+TRIM_OUTPUTS = {"Phi": 0.268061, "delta_e": 0.21892}
+AT_02 = "from t = 0.2 s"
+
+
+@dataclass
+class Fault:
+    """One faulty FMU and what every command must say about it."""
+
+    controller: str
+    status: str  # crashed | timeout | out of memory
+    where: str  # 'controller in fmi2DoStep from t = 0.2 s'
+    cause: str  # part of the cause: 'SIGSEGV (signal 11)'
+    options: list[str] = field(default_factory=list)  # the limits that catch it
+    scenario: str = "nominal"
+    frame: str | None = None  # the Python frame named, for a Python FMU
+    recorded: bool = True  # rows before the fault (not for a fault at instantiation)
+
+
+@pytest.fixture(scope="session")
+def faults(test_fmu, plant_fmu, lqr_fmu, build_dir, tmp_path_factory) -> dict[str, Fault]:
+    d = tmp_path_factory.mktemp("faults")
+    native = build_fault_fmu(d, "NativeSegvController", controller_variables(TRIM_INPUTS, TRIM_OUTPUTS), "segv")
+    # A plant that faults: the real plant's variables (its outputs at t = 0 held), fmi2DoStep crashing at 0.2 s,
+    # named by a copy of the bundled system file and scenario.
+    outputs = [v.name for v in read_model_description(str(plant_fmu)).modelVariables
+               if v.type == "Real" and v.start is None]
+    at_zero = simulate_fmu(str(plant_fmu), stop_time=0.001, output=outputs, output_interval=0.001)
+    plant = build_fault_fmu(d, "CrashingPlant", copy_variables(plant_fmu, {n: float(at_zero[n][0]) for n in outputs}),
+                            "segv")
+    shutil.copytree(ROOT / "scenarios", d / "scenarios")
+    system = d / "scenarios" / "hfv-system.toml"
+    system.write_text(system.read_text().replace('plant = "builtin:plant"', f'plant = "{plant}"'))
+    py = {mode: str(test_fmu(f"hfv_test_{mode}_controller")) for mode in ("segv", "abort_init", "exit0", "spin",
+                                                                          "leak", "sigbus", "sigfpe")}
+    return {
+        "segv": Fault(py["segv"], "crashed", f"controller in fmi2DoStep {AT_02}", "died of SIGSEGV (signal 11)",
+                      frame="hfv_test_segv_controller.py"),
+        "abort-init": Fault(py["abort_init"], "crashed", "controller in fmi2Instantiate, before the first step",
+                            "died of SIGABRT (signal 6)", frame="hfv_test_abort_init_controller.py",
+                            recorded=False),
+        "exit0": Fault(py["exit0"], "crashed", f"controller in fmi2DoStep {AT_02}",
+                       "exited with status 0 before the run ended"),
+        "spin": Fault(py["spin"], "timeout", f"controller in fmi2DoStep {AT_02}", "no end within the time limit of 3 s",
+                      ["--timeout", "3"], frame="hfv_test_spin_controller.py"),
+        "leak": Fault(py["leak"], "out of memory", "controller in fmi2DoStep from t = 0.2",
+                      "more than its limit of 400 MB", ["--max-memory", "400"], frame="hfv_test_leak_controller.py"),
+        "native-segv": Fault(str(native), "crashed", f"controller in fmi2DoStep {AT_02}",
+                             "died of SIGSEGV (signal 11)"),
+        "plant-segv": Fault(str(lqr_fmu), "crashed", f"plant in fmi2DoStep {AT_02}", "died of SIGSEGV (signal 11)",
+                            scenario=str(d / "scenarios" / "nominal.toml")),
+        "sigbus": Fault(py["sigbus"], "crashed", f"controller in fmi2DoStep {AT_02}", "died of SIGBUS (signal 7)"),
+        "sigfpe": Fault(py["sigfpe"], "crashed", f"controller in fmi2DoStep {AT_02}", "died of SIGFPE (signal 8)"),
+    }
+
+
+MATRIX = ["segv", "abort-init", "exit0", "spin", "leak", "native-segv", "plant-segv"]  # through every command
+
+
+def cli(cwd: Path, env: dict, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """The command line in a process of its own, as a user or a CI job runs it."""
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def one_error_line(proc: subprocess.CompletedProcess) -> str:
+    assert_no_fatal_output(proc.stdout + proc.stderr)
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("hfv-cosim:")]
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+def says(text: str, fault: Fault) -> None:
+    """The text names where the fault happened and how the process ended."""
+    assert fault.where in text and fault.cause in text, text
+    if fault.frame:
+        assert f"Python: {fault.frame}" in text, f"no Python frame in: {text}"
+
+
+@pytest.mark.parametrize("name", MATRIX + ["sigbus", "sigfpe"])
+def test_run_exits_1_with_one_line_that_says_where_and_keeps_every_recorded_row(name, faults, scratch):
+    f = faults[name]
+    cwd, env = scratch
+    proc = cli(cwd, env, "run", "--controller", f.controller, "--scenario", f.scenario, "--stop-time", "2",
+               "--out", "out", "--no-figures", *f.options)
+    assert proc.returncode == 1, proc.stderr
+    line = one_error_line(proc)
+    assert line.startswith(f"hfv-cosim: run {f.status}: ")
+    says(line, f)
+    m = json.loads((cwd / "out" / "metrics.json").read_text())
+    assert m["status"] == f.status and m["reason"] in line
+    fault = m["fault"]
+    assert fault["fmu"] == f.where.split()[0] and fault["call"] in f.where
+    assert not (cwd / "out" / "result.csv.part").exists()
+    if f.recorded:
+        last = fault["last_communication_point"]
+        assert last == pytest.approx(0.2) if name != "leak" else 0.2 <= last < 0.4  # it grows for a while
+        data = np.loadtxt(cwd / "out" / "result.csv", delimiter=",", skiprows=1, ndmin=2)
+        # Every row recorded before the fault, flushed or not: one every 10 ms up to the last point reached.
+        rows = int(last * 100 + 1e-6) + 1
+        assert data[0, 0] == 0.0 and data[-1, 0] == pytest.approx((rows - 1) / 100) and len(data) == rows
+        assert np.all(np.diff(data[:, 0]) > 0) and np.all(np.isfinite(data))
+        assert m["recorded_points"] == rows and m["rows_kept_to"] == pytest.approx((rows - 1) / 100)
+        assert f"result.csv holds the rows to t = {(rows - 1) / 100:g} s" in line
+    else:
+        assert fault["last_communication_point"] is None and "nothing was recorded" in line
+    if f.status == "crashed" and "signal" in f.cause:
+        assert fault["signal_name"] == f.cause.split()[2]
+
+
+def test_a_crashed_run_draws_the_figures_of_what_there_is(faults, scratch):
+    cwd, env = scratch
+    proc = cli(cwd, env, "run", "--controller", faults["segv"].controller, "--stop-time", "2", "--out", "out")
+    assert proc.returncode == 1
+    for png in ("tracking_V.png", "tracking_h.png", "commands.png"):
+        assert (cwd / "out" / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def junit_cases(path: Path) -> tuple[ET.Element, dict[str, ET.Element]]:
+    suite = ET.parse(path).getroot().find("testsuite")
+    cases = {c.get("name"): c for c in suite.findall("testcase")}
+    for kind, attr in (("failure", "failures"), ("error", "errors"), ("skipped", "skipped")):
+        assert int(suite.get(attr)) == sum(c.find(kind) is not None for c in cases.values())
+    return suite, cases
+
+
+@pytest.mark.parametrize("name", MATRIX)
+def test_gate_reports_the_death_as_a_junit_error_and_skips_the_bounds_it_never_reached(name, faults, scratch):
+    f = faults[name]
+    cwd, env = scratch
+    proc = cli(cwd, env, "gate", "--controller", f.controller, "--scenario", f.scenario, "--max-V-err", "0.35",
+               "--max-h-err", "3", "--stop-time", "2", "--junit", "gate.xml", *f.options)
+    assert proc.returncode == 1
+    says(one_error_line(proc), f)
+    assert "FAILED" in proc.stdout and "ERROR run completes" in proc.stdout
+    suite, cases = junit_cases(cwd / "gate.xml")
+    assert suite.get("errors") == "1" and suite.get("skipped") == "2" and suite.get("failures") == "0"
+    error = cases["run completes"].find("error")
+    assert error.get("type") == f.status
+    says(error.get("message"), f)
+    for bound in ("max |V~| <= 0.35", "max |h~| <= 3"):
+        assert cases[bound].find("skipped").get("message").startswith(f"not judged: the run {f.status}")
+    assert json.loads((cwd / f"results/gate-{Path(f.controller).stem}-nominal/metrics.json").read_text())[
+        "status"] == f.status
+
+
+@pytest.mark.parametrize("name", MATRIX)
+def test_check_controller_calls_the_death_in_its_smoke_run_a_violation(name, faults, scratch):
+    f = faults[name]
+    cwd, env = scratch
+    limits = f.options or ["--timeout", "20"]
+    proc = cli(cwd, env, "check-controller", f.controller, "--scenario", f.scenario, *limits)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert_no_fatal_output(proc.stdout + proc.stderr)
+    assert "breaks the controller contract" in proc.stdout
+    assert f"smoke run (2 s of nominal): {f.status}: " in proc.stdout
+    says(proc.stdout, f)
+    static = cli(cwd, env, "check-controller", f.controller, "--static")
+    assert static.returncode == 0 and "obeys the controller contract" in static.stdout
+
+
+def test_check_controller_calls_a_non_finite_output_a_violation(test_fmu, scratch):
+    cwd, env = scratch
+    proc = cli(cwd, env, "check-controller", str(test_fmu("hfv_test_nan_controller")))
+    assert proc.returncode == 1
+    assert "smoke run (2 s of nominal): error: plant: fmi2SetReal at t=0.2" in proc.stdout
+    assert "value nan for Phi is not finite" in proc.stdout
+
+
+def test_compare_tables_every_death_with_its_place_and_runs_the_others(faults, scratch):
+    cwd, env = scratch
+    named = [n for n in MATRIX if faults[n].scenario == "nominal"]
+    proc = cli(cwd, env, "compare", "--controllers", ",".join([faults[n].controller for n in named] + ["lqr"]),
+               "--stop-time", "2", "--jobs", "2", "--timeout", "3", "--max-memory", "400", "--out", "cmp")
+    assert proc.returncode == 1
+    assert_no_fatal_output(proc.stdout + proc.stderr)
+    rows = list(csv.DictReader((cwd / "cmp" / "comparison.csv").open()))
+    assert [r["controller"] for r in rows] == [Path(faults[n].controller).stem for n in named] + ["lqr"]
+    for n, r in zip(named, rows):
+        assert r["status"] == faults[n].status
+        says(r["reason"], faults[n])
+    assert rows[-1]["status"] == "ok"
+    plant = faults["plant-segv"]
+    proc = cli(cwd, env, "compare", "--scenario", plant.scenario, "--controllers", "lqr,sacd", "--stop-time", "2",
+               "--out", "cmp-plant")
+    rows = list(csv.DictReader((cwd / "cmp-plant" / "comparison.csv").open()))
+    assert proc.returncode == 1 and all(r["status"] == "crashed" for r in rows)
+    for r in rows:
+        says(r["reason"], plant)
+
+
+@pytest.mark.parametrize("name", MATRIX)
+def test_a_margins_gate_reports_trials_that_died_as_errors(name, faults, scratch, shared_cluster):
+    f = faults[name]
+    cwd, env = scratch
+    proc = cli(cwd, env, "gate", "--controller", f.controller, "--scenario", f.scenario, "--stop-time", "2",
+               "--min-delay-margin-ms", "10", "--scheduler", shared_cluster, "--junit", "gate.xml", *f.options)
+    assert proc.returncode == 1
+    says(one_error_line(proc), f)
+    _, cases = junit_cases(cwd / "gate.xml")
+    for channel in ("Phi", "delta_e"):
+        case = cases[f"{channel} delay margin >= 10 ms"]
+        if f.status == "timeout":  # each trial would wait as long: not started
+            assert case.find("skipped").get("message").startswith("not run: the gate's run timed out")
+        else:
+            error = case.find("error")
+            assert error.get("type") == f.status and "the nominal loop's trial" in error.get("message")
+            says(error.get("message"), f)
+
+
+@pytest.mark.parametrize("name", MATRIX)
+def test_a_campaign_records_every_death_with_its_place_and_finishes(name, faults, scratch, shared_cluster):
+    f = faults[name]
+    cwd, env = scratch
+    options = f.options if f.options else []
+    proc = cli(cwd, env, "campaign", "--controller", f.controller, "--scenario", f.scenario, "--samples", "2",
+               "--stop-time", "2", "--scheduler", shared_cluster, "--out", "camp", *options)
+    assert proc.returncode == 0, proc.stderr
+    assert_no_fatal_output(proc.stdout + proc.stderr)
+    rows = [json.loads(line) for line in (cwd / "camp" / "runs.jsonl").read_text().splitlines()]
+    assert sorted(r["index"] for r in rows) == [0, 1]
+    for r in rows:
+        assert r["status"] == f.status and not r["success"], r
+        if f.frame and f.frame not in r["reason"]:
+            print("ROW", json.dumps(r, indent=1))
+        says(r["reason"], f)
+        assert r["fault"]["fmu"] == f.where.split()[0], r
+    summary = json.loads((cwd / "camp" / "summary.json").read_text())
+    assert summary["statuses"] == {f.status: 2}
+
+
+def test_a_margins_search_stops_where_a_trial_dies_and_says_so(faults, scratch, shared_cluster):
+    cwd, env = scratch
+    f = faults["segv"]
+    proc = cli(cwd, env, "margins", "--controller", f.controller, "--scenario", "small-step", "--stop-time", "2",
+               "--scheduler", shared_cluster, "--out", "m")
+    assert proc.returncode == 1
+    says(one_error_line(proc), f)
+    summary = json.loads((cwd / "m" / "margins.json").read_text())
+    assert summary["faults"][0].startswith("the nominal trial crashed: controller in fmi2DoStep")
+
+
+def test_the_kernels_oom_killer_is_reported_as_out_of_memory(faults, scratch, tmp_path):
+    """The simulation process in a memory cgroup smaller than its appetite: the kernel kills it, not us."""
+    group = _memory_cgroup(tmp_path.name, 350 << 20)
+    if group is None:
+        pytest.skip("no writable memory cgroup on this machine (needs root and the memory controller)")
+    cwd, env = scratch
+    try:
+        proc = subprocess.run(["sh", "-c", f'echo $$ > {group / "cgroup.procs"} && exec "$@"', "sh", sys.executable,
+                               "-m", "cosim.cli", "run", "--controller", faults["leak"].controller, "--stop-time",
+                               "2", "--out", "out", "--no-figures", "--max-memory", "100000"],
+                              cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    finally:
+        _remove_cgroup(group)
+    assert proc.returncode == 1, proc.stderr
+    line = one_error_line(proc)
+    assert line.startswith("hfv-cosim: run out of memory: controller in fmi2DoStep from t = 0.2")
+    assert "the kernel's OOM killer ended the simulation process (SIGKILL)" in line
+    assert json.loads((cwd / "out" / "metrics.json").read_text())["status"] == "out of memory"
+
+
+def test_a_kill_from_outside_is_a_crash_that_says_so(faults, scratch):
+    cwd, env = scratch
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", "--controller", "lqr", "--stop-time", "1e9",
+                             "--out", "out", "--no-figures"], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    part = cwd / "out" / "result.csv.part"
+    t0 = time.monotonic()
+    while not (part.exists() and part.stat().st_size > 10000):
+        assert proc.poll() is None and time.monotonic() - t0 < 120
+        time.sleep(0.05)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+    os.kill(int(children[0]), signal.SIGKILL)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1
+    assert "the simulation process was killed (SIGKILL) from outside hfv-cosim" in err
+    assert json.loads((cwd / "out" / "metrics.json").read_text())["status"] == "crashed"
+
+
+@pytest.mark.parametrize("controller", ["sacd", "lqr"])
+def test_the_good_controllers_still_pass_a_margins_gate(controller, scratch, shared_cluster):
+    cwd, env = scratch
+    proc = cli(cwd, env, "gate", "--controller", controller, "--scenario", "small-step", "--max-V-err", "0.35",
+               "--max-h-err", "2", "--min-delay-margin-ms", "5", "--stop-time", "20", "--scheduler", shared_cluster,
+               "--junit", "gate.xml")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    suite, cases = junit_cases(cwd / "gate.xml")
+    assert suite.get("errors") == suite.get("failures") == suite.get("skipped") == "0" and len(cases) == 5
+
+
+def _memory_cgroup(name: str, limit: int) -> Path | None:
+    """A memory cgroup with this limit (v2, else v1), or None where none can be made."""
+    for root, file in ((Path("/sys/fs/cgroup"), "memory.max"), (Path("/sys/fs/cgroup/memory"),
+                                                                "memory.limit_in_bytes")):
+        if not (root / "cgroup.procs").exists() or (file == "memory.max" and not (root / "cgroup.controllers").exists()):
+            continue
+        group = root / f"hfv-test-{name}"
+        try:
+            group.mkdir(exist_ok=True)
+            (group / file).write_text(str(limit))
+            return group
+        except OSError:
+            shutil.rmtree(group, ignore_errors=True)
+    return None
+
+
+def _remove_cgroup(group: Path) -> None:
+    for _ in range(50):
+        try:
+            group.rmdir()
+            return
+        except OSError:
+            time.sleep(0.1)  # its last process is still on its way out
