@@ -77,6 +77,7 @@ def _number(kind: type, low: float | None = None, strict: bool = False, high: fl
 POSITIVE = _number(float, 0.0, strict=True)
 NON_NEGATIVE = _number(float, 0.0)
 POSITIVE_INT = _number(int, 1)
+MEMORY_MB = _number(float, 64.0)  # below it the simulation process alone (about 40 MB) would pass the limit
 NON_NEGATIVE_INT = _number(int, 0)
 
 
@@ -381,6 +382,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     print((out / "summary.md").read_text())
     print(f"wrote {out}/runs.csv, runs.jsonl, summary.md, summary.json and figures "
           f"({summary['successes']}/{summary['runs']} successful)")
+    died = {k: v for k, v in summary["statuses"].items() if k in DIED}
+    if died:  # failed runs like any other, but a reader of the CI log should not miss them
+        print(f"hfv-cosim: campaign: {sum(died.values())} of {summary['runs']} runs died ("
+              + ", ".join(f"{k} {v}" for k, v in sorted(died.items())) + "); runs.csv says where", file=sys.stderr)
     if INTERRUPT.requested:
         print(f"hfv-cosim: campaign interrupted with {summary['runs']} of {args.samples} runs done; "
               "the same command resumes it", file=sys.stderr)
@@ -493,7 +498,7 @@ def _add_limits(p: argparse.ArgumentParser, timeout: float | None, of: str) -> N
     p.add_argument("--timeout", type=POSITIVE, default=timeout, metavar="SECONDS",
                    help=f"wall-clock seconds {of} may take before it is stopped and reported as a timeout "
                         f"({'default none' if timeout is None else f'default {timeout:g}'})")
-    p.add_argument("--max-memory", type=POSITIVE, default=DEFAULT_MAX_MEMORY_MB, metavar="MB",
+    p.add_argument("--max-memory", type=MEMORY_MB, default=DEFAULT_MAX_MEMORY_MB, metavar="MB",
                    help=f"resident memory {of} may use before it is stopped and reported as out of memory "
                         f"(default {DEFAULT_MAX_MEMORY_MB:g})")
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -231,8 +233,7 @@ MISBEHAVING = {"hfv_test_crashing_controller": ("crash", "CrashingController"),
                "hfv_test_spin_controller": ("spin", "SpinController"),
                "hfv_test_leak_controller": ("leak", "LeakController"),
                "hfv_test_nan_controller": ("nan", "NanController"),
-               "hfv_test_sigbus_controller": ("sigbus", "SigbusController"),
-               "hfv_test_sigfpe_controller": ("sigfpe", "SigfpeController")}
+               "hfv_test_sigbus_controller": ("sigbus", "SigbusController")}
 
 
 @pytest.fixture(scope="session")
@@ -306,7 +307,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_loopback_cluster(cwd: Path, workers: int = 2):
+def start_loopback_cluster(cwd: Path, workers: int = 2, env: dict | None = None):
     """A Dask scheduler and workers as separate processes on loopback, as on separate machines: (address, procs)."""
     import subprocess
     import sys
@@ -320,7 +321,7 @@ def start_loopback_cluster(cwd: Path, workers: int = 2):
     time.sleep(2.0)
     procs += [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
                                 "--no-nanny", "--no-dashboard", "--local-directory", str(cwd / f"w{i}")],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd)
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd, env=env)
               for i in range(workers)]
     from dask.distributed import Client  # heavy: imported on use
 
@@ -329,11 +330,20 @@ def start_loopback_cluster(cwd: Path, workers: int = 2):
     return address, procs
 
 
+@dataclass
+class Cluster:
+    address: str
+    tmp: Path  # the workers' temporary directory
+
+
 @pytest.fixture(scope="session")
 def shared_cluster(tmp_path_factory):
-    """One loopback Dask cluster for the tests that only send work to it (campaigns and margin trials)."""
-    address, procs = start_loopback_cluster(tmp_path_factory.mktemp("cluster"))
-    yield address
+    """One loopback Dask cluster for the tests that only send work to it (campaigns and margin trials); its
+    workers have a temporary directory of their own, so a test can see what they leave there."""
+    tmp = tmp_path_factory.mktemp("cluster-tmp")
+    env = dict(os.environ, TMPDIR=str(tmp), PYTHONPATH=str(ROOT))  # the checkout under test, whatever is installed
+    address, procs = start_loopback_cluster(tmp_path_factory.mktemp("cluster"), env=env)
+    yield Cluster(address, tmp)
     for p in procs:
         p.kill()
         p.wait()

@@ -56,8 +56,9 @@ def test_ctrl_c_keeps_the_results_so_far(build_dir, tmp_path):
     out = run_scenario("nominal", tmp_path, controller="lqr", build_dir=build_dir, figures=False,
                        progress=interrupt)
     assert out.metrics["status"] == "interrupted"
-    # The run stops at the first communication point after the interrupt reached it; every step done is kept.
-    assert calls[-1] <= out.result.end_time < 200.0
+    # The run stops at the first communication point after the interrupt reached it (the parent reads the child's
+    # time every 10 ms: some simulated seconds later at most); every step done is kept.
+    assert calls[-1] <= out.result.end_time < calls[-1] + 5.0
     saved = np.loadtxt(tmp_path / "result.csv", delimiter=",", skiprows=1)
     assert saved[-1, 0] == pytest.approx(out.result.end_time)
     assert json.loads((tmp_path / "metrics.json").read_text())["status"] == "interrupted"

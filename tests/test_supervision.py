@@ -51,7 +51,9 @@ class Fault:
 @pytest.fixture(scope="session")
 def faults(test_fmu, plant_fmu, lqr_fmu, build_dir, tmp_path_factory) -> dict[str, Fault]:
     d = tmp_path_factory.mktemp("faults")
-    native = build_fault_fmu(d, "NativeSegvController", controller_variables(TRIM_INPUTS, TRIM_OUTPUTS), "segv")
+    contract = controller_variables(TRIM_INPUTS, TRIM_OUTPUTS)
+    native = {kind: build_fault_fmu(d, f"Native{kind.capitalize()}Controller", contract, kind)
+              for kind in ("segv", "abort", "hang", "fpe")}
     # A plant that faults: the real plant's variables (its outputs at t = 0 held), fmi2DoStep crashing at 0.2 s,
     # named by a copy of the bundled system file and scenario.
     outputs = [v.name for v in read_model_description(str(plant_fmu)).modelVariables
@@ -63,7 +65,7 @@ def faults(test_fmu, plant_fmu, lqr_fmu, build_dir, tmp_path_factory) -> dict[st
     system = d / "scenarios" / "hfv-system.toml"
     system.write_text(system.read_text().replace('plant = "builtin:plant"', f'plant = "{plant}"'))
     py = {mode: str(test_fmu(f"hfv_test_{mode}_controller")) for mode in ("segv", "abort_init", "exit0", "spin",
-                                                                          "leak", "sigbus", "sigfpe")}
+                                                                          "leak", "sigbus")}
     return {
         "segv": Fault(py["segv"], "crashed", f"controller in fmi2DoStep {AT_02}", "died of SIGSEGV (signal 11)",
                       frame="hfv_test_segv_controller.py"),
@@ -72,16 +74,24 @@ def faults(test_fmu, plant_fmu, lqr_fmu, build_dir, tmp_path_factory) -> dict[st
                             recorded=False),
         "exit0": Fault(py["exit0"], "crashed", f"controller in fmi2DoStep {AT_02}",
                        "exited with status 0 before the run ended"),
-        "spin": Fault(py["spin"], "timeout", f"controller in fmi2DoStep {AT_02}", "no end within the time limit of 3 s",
-                      ["--timeout", "3"], frame="hfv_test_spin_controller.py"),
-        "leak": Fault(py["leak"], "out of memory", "controller in fmi2DoStep from t = 0.2",
-                      "more than its limit of 400 MB", ["--max-memory", "400"], frame="hfv_test_leak_controller.py"),
-        "native-segv": Fault(str(native), "crashed", f"controller in fmi2DoStep {AT_02}",
+        "spin": Fault(py["spin"], "timeout", f"controller in fmi2DoStep {AT_02}", "no end within the time limit of 5 s",
+                      ["--timeout", "5"], frame="hfv_test_spin_controller.py"),
+        # The limit is seen between two polls, in whichever call is in progress then: the growth names the FMU.
+        "leak": Fault(py["leak"], "out of memory", "in fmi2DoStep from t = 0.2",
+                      "% of the growth seen while controller's calls were in progress", ["--max-memory", "400"],
+                      frame="hfv_test_leak_controller.py"),
+        "native-segv": Fault(str(native["segv"]), "crashed", f"controller in fmi2DoStep {AT_02}",
                              "died of SIGSEGV (signal 11)"),
+        "native-abort": Fault(str(native["abort"]), "crashed", f"controller in fmi2DoStep {AT_02}",
+                              "died of SIGABRT (signal 6)"),
+        "native-hang": Fault(str(native["hang"]), "timeout", f"controller in fmi2DoStep {AT_02}",
+                             "no end within the time limit of 5 s", ["--timeout", "5"]),
+        "native-fpe": Fault(str(native["fpe"]), "crashed", f"controller in fmi2DoStep {AT_02}",
+                            "died of SIGFPE (signal 8)"),
         "plant-segv": Fault(str(lqr_fmu), "crashed", f"plant in fmi2DoStep {AT_02}", "died of SIGSEGV (signal 11)",
                             scenario=str(d / "scenarios" / "nominal.toml")),
-        "sigbus": Fault(py["sigbus"], "crashed", f"controller in fmi2DoStep {AT_02}", "died of SIGBUS (signal 7)"),
-        "sigfpe": Fault(py["sigfpe"], "crashed", f"controller in fmi2DoStep {AT_02}", "died of SIGFPE (signal 8)"),
+        "sigbus": Fault(py["sigbus"], "crashed", f"controller in fmi2DoStep {AT_02}", "died of SIGBUS (signal 7)",
+                        frame="hfv_test_sigbus_controller.py"),
     }
 
 
@@ -108,12 +118,16 @@ def says(text: str, fault: Fault) -> None:
         assert f"Python: {fault.frame}" in text, f"no Python frame in: {text}"
 
 
-@pytest.mark.parametrize("name", MATRIX + ["sigbus", "sigfpe"])
-def test_run_exits_1_with_one_line_that_says_where_and_keeps_every_recorded_row(name, faults, scratch):
+@pytest.mark.parametrize("name", MATRIX + ["sigbus", "native-fpe", "native-abort", "native-hang"])
+def test_run_exits_1_with_one_line_that_says_where_and_keeps_every_recorded_row(name, faults, scratch, tmp_path):
     f = faults[name]
     cwd, env = scratch
-    proc = cli(cwd, env, "run", "--controller", f.controller, "--scenario", f.scenario, "--stop-time", "2",
-               "--out", "out", "--no-figures", *f.options)
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    (cwd / "out").mkdir()
+    (cwd / "out" / "result.csv.part").write_text("time,x\n0.5,1\n")  # an earlier killed run's: not this one's
+    proc = cli(cwd, dict(env, TMPDIR=str(temp)), "run", "--controller", f.controller, "--scenario", f.scenario,
+               "--stop-time", "2", "--out", "out", "--no-figures", *f.options)
     assert proc.returncode == 1, proc.stderr
     line = one_error_line(proc)
     assert line.startswith(f"hfv-cosim: run {f.status}: ")
@@ -121,7 +135,8 @@ def test_run_exits_1_with_one_line_that_says_where_and_keeps_every_recorded_row(
     m = json.loads((cwd / "out" / "metrics.json").read_text())
     assert m["status"] == f.status and m["reason"] in line
     fault = m["fault"]
-    assert fault["fmu"] == f.where.split()[0] and fault["call"] in f.where
+    assert fault["fmu"] == f.where.split()[0] or name == "leak"
+    assert fault["call"] in f.where
     assert not (cwd / "out" / "result.csv.part").exists()
     if f.recorded:
         last = fault["last_communication_point"]
@@ -135,8 +150,10 @@ def test_run_exits_1_with_one_line_that_says_where_and_keeps_every_recorded_row(
         assert f"result.csv holds the rows to t = {(rows - 1) / 100:g} s" in line
     else:
         assert fault["last_communication_point"] is None and "nothing was recorded" in line
+        assert not (cwd / "out" / "result.csv").exists()
     if f.status == "crashed" and "signal" in f.cause:
         assert fault["signal_name"] == f.cause.split()[2]
+    assert list(temp.iterdir()) == []  # the unpacked FMUs of the dead child went with its folder
 
 
 def test_a_crashed_run_draws_the_figures_of_what_there_is(faults, scratch):
@@ -202,7 +219,7 @@ def test_compare_tables_every_death_with_its_place_and_runs_the_others(faults, s
     cwd, env = scratch
     named = [n for n in MATRIX if faults[n].scenario == "nominal"]
     proc = cli(cwd, env, "compare", "--controllers", ",".join([faults[n].controller for n in named] + ["lqr"]),
-               "--stop-time", "2", "--jobs", "2", "--timeout", "3", "--max-memory", "400", "--out", "cmp")
+               "--stop-time", "2", "--jobs", "2", "--timeout", "5", "--max-memory", "400", "--out", "cmp")
     assert proc.returncode == 1
     assert_no_fatal_output(proc.stdout + proc.stderr)
     rows = list(csv.DictReader((cwd / "cmp" / "comparison.csv").open()))
@@ -225,7 +242,8 @@ def test_a_margins_gate_reports_trials_that_died_as_errors(name, faults, scratch
     f = faults[name]
     cwd, env = scratch
     proc = cli(cwd, env, "gate", "--controller", f.controller, "--scenario", f.scenario, "--stop-time", "2",
-               "--min-delay-margin-ms", "10", "--scheduler", shared_cluster, "--junit", "gate.xml", *f.options)
+               "--min-delay-margin-ms", "10", "--scheduler", shared_cluster.address, "--junit", "gate.xml",
+               *f.options)
     assert proc.returncode == 1
     says(one_error_line(proc), f)
     _, cases = junit_cases(cwd / "gate.xml")
@@ -245,26 +263,27 @@ def test_a_campaign_records_every_death_with_its_place_and_finishes(name, faults
     cwd, env = scratch
     options = f.options if f.options else []
     proc = cli(cwd, env, "campaign", "--controller", f.controller, "--scenario", f.scenario, "--samples", "2",
-               "--stop-time", "2", "--scheduler", shared_cluster, "--out", "camp", *options)
+               "--stop-time", "2", "--scheduler", shared_cluster.address, "--out", "camp", *options)
     assert proc.returncode == 0, proc.stderr
     assert_no_fatal_output(proc.stdout + proc.stderr)
     rows = [json.loads(line) for line in (cwd / "camp" / "runs.jsonl").read_text().splitlines()]
     assert sorted(r["index"] for r in rows) == [0, 1]
     for r in rows:
         assert r["status"] == f.status and not r["success"], r
-        if f.frame and f.frame not in r["reason"]:
-            print("ROW", json.dumps(r, indent=1))
         says(r["reason"], f)
-        assert r["fault"]["fmu"] == f.where.split()[0], r
+        assert r["fault"]["fmu"] == f.where.split()[0] or name == "leak", r
     summary = json.loads((cwd / "camp" / "summary.json").read_text())
     assert summary["statuses"] == {f.status: 2}
+    assert f"hfv-cosim: campaign: 2 of 2 runs died ({f.status} 2); runs.csv says where" in proc.stderr
+    left = [p.name for p in Path(shared_cluster.tmp).iterdir() if p.name != "hfv-cosim-fmus"]
+    assert left == []  # on the workers' machine, no unpacked FMU and no supervision folder is left
 
 
 def test_a_margins_search_stops_where_a_trial_dies_and_says_so(faults, scratch, shared_cluster):
     cwd, env = scratch
     f = faults["segv"]
     proc = cli(cwd, env, "margins", "--controller", f.controller, "--scenario", "small-step", "--stop-time", "2",
-               "--scheduler", shared_cluster, "--out", "m")
+               "--scheduler", shared_cluster.address, "--out", "m")
     assert proc.returncode == 1
     says(one_error_line(proc), f)
     summary = json.loads((cwd / "m" / "margins.json").read_text())
@@ -313,8 +332,8 @@ def test_a_kill_from_outside_is_a_crash_that_says_so(faults, scratch):
 def test_the_good_controllers_still_pass_a_margins_gate(controller, scratch, shared_cluster):
     cwd, env = scratch
     proc = cli(cwd, env, "gate", "--controller", controller, "--scenario", "small-step", "--max-V-err", "0.35",
-               "--max-h-err", "2", "--min-delay-margin-ms", "5", "--stop-time", "20", "--scheduler", shared_cluster,
-               "--junit", "gate.xml")
+               "--max-h-err", "2", "--min-delay-margin-ms", "5", "--stop-time", "20", "--scheduler",
+               shared_cluster.address, "--junit", "gate.xml")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     suite, cases = junit_cases(cwd / "gate.xml")
     assert suite.get("errors") == suite.get("failures") == suite.get("skipped") == "0" and len(cases) == 5
@@ -343,3 +362,39 @@ def _remove_cgroup(group: Path) -> None:
             return
         except OSError:
             time.sleep(0.1)  # its last process is still on its way out
+
+
+def test_a_ctrl_c_before_the_fork_stops_the_run_before_anything_is_simulated(lqr_fmu, plant_fmu, tmp_path):
+    """Ctrl-C in the moment the child is made: the run stops cleanly, never as a crash."""
+    from cosim.engine.interrupt import Interrupt, Interrupted
+    from cosim.engine.master import Component, Master, System
+    from cosim.engine.supervisor import Supervised
+
+    master = Master(System([Component("plant", plant_fmu)], []))
+    intr = Interrupt()
+    intr.requested = True  # pressed before the fork: the parent also passes it on to the child
+    with Supervised(interrupt=intr) as sup:
+        with pytest.raises(Interrupted, match="nothing was simulated"):
+            sup.fork(lambda beacon, child: master.run(1.0, 0.01, beacon=beacon, interrupt=child)).wait()
+
+
+def test_a_second_ctrl_c_keeps_every_row_of_a_hung_run(faults, scratch):
+    cwd, env = scratch
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", "--controller", faults["native-hang"].controller,
+                             "--stop-time", "2", "--out", "out", "--no-figures"], cwd=cwd, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while "running" not in ((cwd / "out" / "metrics.json").read_text() if (cwd / "out" / "metrics.json").exists()
+                            else ""):
+        assert proc.poll() is None and time.monotonic() - t0 < 60
+        time.sleep(0.05)
+    time.sleep(3.0)  # hung at t = 0.2 s by now, its 21 rows unflushed
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1 and "aborted by a second Ctrl-C" in err
+    m = json.loads((cwd / "out" / "metrics.json").read_text())
+    assert m["status"] == "interrupted" and "while controller in fmi2DoStep from t = 0.2 s" in m["reason"]
+    data = np.loadtxt(cwd / "out" / "result.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert len(data) == 21 and data[-1, 0] == pytest.approx(0.2)

@@ -34,11 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .recording import BLOCK_ROWS
+
 MAGIC = 0x6866762D62636E31  # "hfv-bcn1"
 BEACON_FILE = "beacon"  # its name in a supervision folder
-SIZE = 1 << 20
 TABLE_AT = 64
 BLOCK_AT = 1 << 16
+SIZE = 1 << 20  # at least: a block of BLOCK_ROWS rows of up to 239 columns
 CALL, TIME, PHASE, TABLE_LEN, ROWS, WIDTH, BLOCK_SIZE = 1, 2, 3, 4, 5, 6, 7
 PHASES = ("not started", "initializing", "stepping", "ending", "delivered")
 STARTING, INITIALIZING, STEPPING, ENDING, DELIVERED = range(5)
@@ -91,22 +93,28 @@ class Beacon:
         self.reals = view[:TABLE_AT].cast("d")  # the same slots as float64
         self._table: list[tuple[str, str]] | None = None
 
+    @staticmethod
+    def size_for(columns: int) -> int:
+        """Bytes of a beacon whose block holds BLOCK_ROWS rows of `columns` recorded columns."""
+        need = BLOCK_AT + 8 * BLOCK_ROWS * (columns + 1)
+        return max(SIZE, -(-need // mmap.PAGESIZE) * mmap.PAGESIZE)
+
     @classmethod
     def private(cls) -> "Beacon":
         """A beacon only this process sees (a run nobody supervises writes into it all the same)."""
         return cls(bytearray(SIZE))._reset()
 
     @classmethod
-    def shared(cls) -> "Beacon":
+    def shared(cls, columns: int = 0) -> "Beacon":
         """Anonymous shared memory: a child forked after this sees the same bytes."""
-        return cls(mmap.mmap(-1, SIZE))._reset()
+        return cls(mmap.mmap(-1, cls.size_for(columns)))._reset()
 
     @classmethod
-    def create(cls, path: Path | str) -> "Beacon":
+    def create(cls, path: Path | str, columns: int = 0) -> "Beacon":
         """A file-backed beacon for a child started as a new program (it opens the same path)."""
         path = Path(path)
         with open(path, "wb") as f:
-            f.truncate(SIZE)
+            f.truncate(cls.size_for(columns))
         return cls.open(path)._reset()
 
     @classmethod
@@ -114,7 +122,7 @@ class Beacon:
         path = Path(path)
         fd = os.open(path, os.O_RDWR)
         try:
-            return cls(mmap.mmap(fd, SIZE), path)
+            return cls(mmap.mmap(fd, os.fstat(fd).st_size), path)
         finally:
             os.close(fd)
 
@@ -164,6 +172,11 @@ class Beacon:
         if self.slots[0] != MAGIC:
             return Reading(None, None, math.nan, PHASES[STARTING])
         code, phase = self.slots[CALL], self.slots[PHASE]
+        fmu, call = self.call_of(code)
+        return Reading(fmu, call, self.reals[TIME], PHASES[phase] if 0 <= phase < len(PHASES) else "unknown")
+
+    def call_of(self, code: int) -> tuple[str | None, str | None]:
+        """The (FMU, call) a code stands for; (None, None) for the master's own work."""
         table = self._table
         if table is None:
             n = self.slots[TABLE_LEN]
@@ -171,8 +184,9 @@ class Beacon:
                 table = [tuple(x) for x in json.loads(bytes(self.buffer[TABLE_AT:TABLE_AT + n]))] if n else []
             except ValueError:
                 table = []
-        fmu, call = table[code - 1] if 0 < code <= len(table) else (None, None)
-        return Reading(fmu, call, self.reals[TIME], PHASES[phase] if 0 <= phase < len(PHASES) else "unknown")
+            if table:
+                self._table = table  # written once per session: read once
+        return table[code - 1] if 0 < code <= len(table) else (None, None)
 
     def close(self) -> None:
         self.slots.release()

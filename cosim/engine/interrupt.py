@@ -31,7 +31,9 @@ class Interrupt:
     """The SIGINT flag of one command (a no-op unless installed)."""
 
     def __init__(self, quiet: bool = False) -> None:
-        self.quiet = quiet  # a supervised child's: its parent has said it already
+        # A supervised child's: its parent has said it already, and aborts it (SIGKILL) on a second press,
+        # so every SIGINT here only asks the run to stop at its next communication point.
+        self.quiet = quiet
         self.requested = False
         self.presses = 0
         self._on_request: list[Callable[[], None]] = []
@@ -71,12 +73,14 @@ class Interrupt:
 
     def _handle(self, signum, frame) -> None:
         self.presses += 1
+        if self.quiet:
+            self.requested = True
+            return
         if not self.requested:
             self.requested = True
-            if not self.quiet:
-                sys.stderr.write("\nhfv-cosim: Ctrl-C: stopping at the next communication point "
-                                 "(press it again to abort at once)\n")
-                sys.stderr.flush()
+            sys.stderr.write("\nhfv-cosim: Ctrl-C: stopping at the next communication point "
+                             "(press it again to abort at once)\n")
+            sys.stderr.flush()
             for fn in list(self._on_request):
                 fn()
             return
@@ -85,9 +89,8 @@ class Interrupt:
                 fn()
             except Exception:  # an abort leaves what it can
                 pass
-        if not self.quiet:
-            sys.stderr.write("hfv-cosim: aborted by a second Ctrl-C; partial files are kept\n")
-            sys.stderr.flush()
+        sys.stderr.write("hfv-cosim: aborted by a second Ctrl-C; partial files are kept\n")
+        sys.stderr.flush()
         os._exit(1)
 
 

@@ -124,7 +124,8 @@ NATIVE_PLATFORMS = {2: fmi2_ctypes.NATIVE_PLATFORM, 3: fmi3_ctypes.NATIVE_PLATFO
 FMI_VERSIONS = {"2.0": 2, "3.0": 3}
 # The calls the master makes into an FMU, by key, and their names in each FMI version (for the beacon).
 CALL_NAMES = {
-    "load": ("loading its binary", "loading its binary"),
+    "unpack": ("the unpacking of its archive", "the unpacking of its archive"),
+    "load": ("the loading of its binary", "the loading of its binary"),
     "instantiate": ("fmi2Instantiate", "fmi3InstantiateCoSimulation"),
     "setDebugLogging": ("fmi2SetDebugLogging", "fmi3SetDebugLogging"),
     "setupExperiment": ("fmi2SetupExperiment", "(no fmi3SetupExperiment)"),
@@ -197,6 +198,7 @@ class _Loaded:
 
     def instantiate(self, start: float, stop: float) -> None:
 
+        self.mark("unpack")
         self.unzip_dir = extract(str(self.path))
         ident = self.md.coSimulation.modelIdentifier
         platform = NATIVE_PLATFORMS[self.version]

@@ -126,10 +126,36 @@ class ChildFailed(Exception):
         self.traceback = traceback_text
 
 
+FOLDER_PREFIX = "hfv-cosim-run-"  # then the supervising process's pid: a folder whose process is gone is swept
+STALE_SECONDS = 60.0
+
+
+def sweep_stale(prefix: str = FOLDER_PREFIX) -> None:
+    """Remove the folders `prefix<pid>-*` in the temporary directory whose process is gone (killed with SIGKILL,
+    say) and which are older than a minute."""
+    for d in Path(tempfile.gettempdir()).glob(f"{prefix}*"):
+        try:
+            pid = int(d.name[len(prefix):].split("-")[0])
+            os.kill(pid, 0)
+            continue  # its process is alive
+        except ProcessLookupError:
+            pass
+        except (ValueError, PermissionError):
+            continue  # not ours, or another user's
+        try:
+            if time.time() - d.stat().st_mtime > STALE_SECONDS:
+                shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            pass
+
+
 def child_setup(folder: Path, parent: int | None = None) -> None:
-    """In a supervised child: die with the parent, be the first victim of the OOM killer, and write Python's
-    traceback into `folder` on a crash or when the parent sends SIGUSR1."""
+    """In a supervised child: die with the parent, be the first victim of the OOM killer, unpack FMUs into
+    `folder` (removed with it, whatever becomes of this process), and write Python's traceback into `folder` on
+    a crash or when the parent sends SIGUSR1."""
     _die_with(parent if parent is not None else os.getppid())
+    (folder / "fmus").mkdir(exist_ok=True)
+    tempfile.tempdir = str(folder / "fmus")
     try:
         with open("/proc/self/oom_score_adj", "w") as f:
             f.write("1000")  # if memory runs out, this process goes, not its supervisor
@@ -156,11 +182,16 @@ class Supervised:
     removes its folder (the FMUs it unpacked, its beacon and traceback)."""
 
     def __init__(self, limits: Limits = Limits(), interrupt: Interrupt | None = None,
-                 progress: Callable[[float], None] | None = None, what: str = "the simulation process"):
-        """progress: called with the simulated time of every poll once the child steps."""
+                 progress: Callable[[float], None] | None = None, what: str = "the simulation process",
+                 columns: int = 0):
+        """progress: called with the simulated time of every poll once the child steps; columns: the recorded
+        columns, so that the beacon holds a block of rows that wide."""
         self.limits, self.interrupt, self.progress, self.what = limits, interrupt, progress, what
-        self.folder = Path(tempfile.mkdtemp(prefix="hfv-cosim-run-"))
+        self.columns = columns
+        sweep_stale()
+        self.folder = Path(tempfile.mkdtemp(prefix=f"{FOLDER_PREFIX}{os.getpid()}-"))
         self.pid: int | None = None
+        self.reaped = False
         self.proc: subprocess.Popen | None = None
         self.beacon: Beacon | None = None
         self._killed_by_us = False
@@ -173,37 +204,38 @@ class Supervised:
         The child has a process group of its own (a terminal's Ctrl-C reaches this process, which
         passes it on), a fresh SIGINT flag, and unpacks FMUs into the supervision folder.
         """
-        self.beacon = Beacon.shared()
+        self.beacon = Beacon.shared(self.columns)
         parent = os.getpid()
         sys.stdout.flush()
         sys.stderr.flush()
         # SIGINT waits while the child is made: a Ctrl-C then reaches the parent's flag or the child's new one,
         # never the handler the child inherits and replaces.
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        pid = os.fork()
-        if pid == 0:  # the child
-            code = 1
-            try:
-                os.setpgid(0, 0)
-                child_setup(self.folder, parent)
-                (self.folder / "fmus").mkdir()
-                tempfile.tempdir = str(self.folder / "fmus")
-                code = self._deliver(work)
-            finally:
-                os._exit(code)  # nothing of the parent's exit handling runs twice
-        self.pid = pid
         try:
-            os.setpgid(pid, pid)
-        except OSError:
-            pass  # the child did it first, or is gone already
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+            pid = os.fork()
+            if pid == 0:  # the child
+                code = 1
+                try:
+                    os.setpgid(0, 0)
+                    child_setup(self.folder, parent)
+                    code = self._deliver(work)
+                finally:
+                    _flush_c_stdio()  # what a native FMU printed, before _exit drops it
+                    os._exit(code)  # nothing of the parent's exit handling runs twice
+            self.pid = pid
+            try:
+                os.setpgid(pid, pid)
+            except OSError:
+                pass  # the child did it first, or is gone already
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         self._watch_interrupt()
         return self
 
     def _deliver(self, work: Callable[[Beacon, Interrupt], Any]) -> int:
         intr = Interrupt(quiet=True).install()
-        if self.interrupt is not None and self.interrupt.requested:  # a Ctrl-C before the fork
-            intr.requested = True
+        if self.interrupt is not None and self.interrupt.requested:  # a Ctrl-C before the fork (forwarded too:
+            intr.requested = True  # this flag takes any number of them)
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         try:
             payload: tuple = ("value", work(self.beacon, intr))
@@ -226,7 +258,7 @@ class Supervised:
     def command(self, argv: list[str], input: str | None = None, env: dict[str, str] | None = None) -> "Supervised":
         """Start a new program (it calls `child_setup(folder)` and opens the beacon in `folder`); its stdout and
         stderr go to files in the folder (`output()`)."""
-        self.beacon = Beacon.create(self.folder / BEACON_FILE)
+        self.beacon = Beacon.create(self.folder / BEACON_FILE, self.columns)
         stdin = subprocess.PIPE if input is not None else subprocess.DEVNULL
         with open(self.folder / "stdout", "w") as out, open(self.folder / "stderr", "w") as err:
             self.proc = subprocess.Popen(argv, stdin=stdin, stdout=out, stderr=err, text=True, env=env,
@@ -262,10 +294,11 @@ class Supervised:
                 pass
 
     def kill(self) -> None:
-        """Stop the child and its process group now (SIGKILL)."""
+        """Stop the child and its process group now (SIGKILL); once the child is reaped, what is left of its
+        group (processes an FMU started)."""
         if self.pid is not None:
             self._killed_by_us = True
-            for kill in (os.killpg, os.kill):
+            for kill in (os.killpg,) if self.reaped else (os.killpg, os.kill):
                 try:
                     kill(self.pid, signal.SIGKILL)
                 except (ProcessLookupError, PermissionError):
@@ -280,7 +313,8 @@ class Supervised:
         t0 = time.monotonic()
         deadline = t0 + self.limits.timeout if self.limits.timeout else math.inf
         limit_kb = self.limits.max_memory_mb * 1024 if self.limits.max_memory_mb else math.inf
-        peak_kb = 0.0
+        peak_kb = last_kb = 0.0
+        growth: dict[int, float] = {}  # resident kB gained between two polls, by the call in progress at the second
         stopping: Ending | None = None  # set when a limit was hit
         grace_end = math.inf
         pidfd = _pidfd(self.pid)
@@ -295,9 +329,14 @@ class Supervised:
                         time.sleep(POLL_SECONDS)
                     done, status, usage = os.wait4(self.pid, os.WNOHANG)
                     if done:
+                        self.reaped = True
                         break
                     rss = _resident_kb(self.pid)
                     peak_kb = max(peak_kb, rss)
+                    if rss > last_kb and last_kb:
+                        code = self.beacon.slots[1]
+                        growth[code] = growth.get(code, 0.0) + rss - last_kb
+                    last_kb = rss
                     if self.progress is not None and self.beacon.slots[3] >= STEPPING:
                         self.progress(self.beacon.reals[2])
                 except KeyboardInterrupt:  # a caller without an Interrupt of its own: the child stops as on Ctrl-C
@@ -310,7 +349,7 @@ class Supervised:
                 now = time.monotonic()
                 if stopping is None and rss > limit_kb:
                     stopping = Ending("out of memory", f"{self.what} used {rss / 1024:.0f} MB, more than its limit "
-                                      f"of {self.limits.max_memory_mb:g} MB", self.beacon.read())
+                                      f"of {self.limits.max_memory_mb:g} MB{self._grew(growth)}", self.beacon.read())
                     stopping.python_frame = innermost_frame(self._dump(wait=0.05))  # memory grows meanwhile
                     self.kill()
                 elif stopping is None and now > deadline:
@@ -352,6 +391,19 @@ class Supervised:
                 e.python_frame = innermost_frame(e.traceback)
         return outcome
 
+    def _grew(self, growth: dict[int, float]) -> str:
+        """Which FMU's calls were in progress while the memory grew, as a share of the growth seen (the polls
+        sample the call in progress, so this weighs the FMUs by the time their calls took while it grew)."""
+        by_fmu: dict[str, float] = {}
+        for code, kb in growth.items():
+            fmu = self.beacon.call_of(code)[0] or "the master"
+            by_fmu[fmu] = by_fmu.get(fmu, 0.0) + kb
+        total = sum(by_fmu.values())
+        if total <= 0:
+            return ""
+        fmu, kb = max(by_fmu.items(), key=lambda item: item[1])
+        return f"; {100 * kb / total:.0f} % of the growth seen while {fmu}'s calls were in progress"
+
     def _dump(self, wait: float = 0.5) -> str:
         """Ask the child for its Python traceback (faulthandler on SIGUSR1), give it `wait` s to write it, and
         return that dump (what the child does after it, a crash while it is stopped say, comes later in the file)."""
@@ -391,14 +443,18 @@ class Supervised:
         raise ChildFailed(text, tb)
 
     def close(self) -> None:
-        """Remove the supervision folder (the child is gone by now, or is killed first)."""
-        if self.pid is not None and self.proc is None:
-            try:
-                if os.waitpid(self.pid, os.WNOHANG) == (0, 0):
-                    self.kill()
+        """Stop whatever is left of the child's process group and remove the supervision folder."""
+        if self.pid is not None:
+            if not self.reaped:
+                self.kill()
+                try:
                     os.waitpid(self.pid, 0)
-            except ChildProcessError:
-                pass
+                except ChildProcessError:
+                    pass
+                self.reaped = True
+            else:
+                self.kill()  # processes an FMU started, which outlived the child
+            self.pid = None
         if self.beacon is not None:
             self.beacon.close()
             self.beacon = None
@@ -412,11 +468,12 @@ class Supervised:
 
 
 def run_command(argv: list[str], input: str | None = None, limits: Limits = Limits(),
-                env: dict[str, str] | None = None, what: str = "the simulation process"
+                env: dict[str, str] | None = None, what: str = "the simulation process", columns: int = 0
                 ) -> tuple[int | None, str, str, Ending | None]:
     """Run a program that supervises as a child (`child_setup`), to its end or its limits: (exit code, stdout,
-    stderr, how it died or None). The program finds its folder in the environment's HFV_COSIM_SUPERVISION."""
-    with Supervised(limits, what=what) as sup:
+    stderr, how it died or None). The program finds its folder in the environment's HFV_COSIM_SUPERVISION;
+    columns: the recorded columns of its run (its beacon's block)."""
+    with Supervised(limits, what=what, columns=columns) as sup:
         env = dict(os.environ if env is None else env, HFV_COSIM_SUPERVISION=str(sup.folder))
         sup.command(argv, input=input, env=env)
         outcome = sup.wait()
@@ -429,8 +486,7 @@ _FRAME = re.compile(r'^\s*File "(?P<file>[^"]+)", line (?P<line>\d+) in (?P<func
 
 def innermost_frame(dump: str) -> str | None:
     """From a faulthandler dump, where an FMU's Python code was: the innermost frame of the current (or first)
-    thread in an FMU's resources ('crashy.py:41 in do_step'), else the innermost one outside the master and
-    FMPy; None when the master's own call into an FMU's native code is the innermost frame."""
+    thread in an FMU's resources ('crashy.py:41 in do_step'); None when no FMU's Python code was running."""
     block = dump
     marker = dump.rfind("Current thread")
     if marker < 0:
@@ -440,11 +496,18 @@ def innermost_frame(dump: str) -> str | None:
     frames = [m for m in _FRAME.finditer(block)]
     if not frames:
         return None
-    mine = [m for m in frames if "/resources/" in m["file"]]
-    m = mine[0] if mine else frames[0]
-    if not mine and ("/cosim/" in m["file"] or "/fmpy/" in m["file"]):
-        return None  # the master's or FMPy's call into an FMU: the fault was in native code
+    mine = [m for m in frames if "/resources/" in m["file"]]  # an FMU's Python code lives in its resources
+    if not mine:
+        return None  # the master's or a library's own code: the fault was in native code, or not in an FMU
+    m = mine[0]
     return f"{Path(m['file']).name}:{m['line']} in {m['func']}"
+
+
+def _flush_c_stdio() -> None:
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
 
 
 def _tail(path: Path, size: int = 1 << 16) -> str:

@@ -77,7 +77,8 @@ def run_task(task: dict, *blobs: bytes) -> dict:
            "host": os.uname().nodename, "pid": os.getpid()}
     limits = Limits(task["timeout"], task.get("max_memory_mb", DEFAULT_MAX_MEMORY_MB))
     code, out, err, ending = run_command([sys.executable, "-m", "cosim.jobs.campaign_run"],
-                                         input=json.dumps(dict(task, fmu_paths=paths)), limits=limits)
+                                         input=json.dumps(dict(task, fmu_paths=paths)), limits=limits,
+                                         columns=len(task["record"]) + len(task["optional_record"]))
     lines = out.strip().splitlines()
     if ending is not None:
         fault = ending.as_dict()

@@ -59,9 +59,11 @@ def main() -> int:
         result = Master(system).run(task["stop_time"], task["step"], task["scheme"], task["start_time"],
                                     task["record_every"], progress=watch_parent, interrupt=orphaned,
                                     sinks=sinks, keep_rows=16, beacon=beacon)  # metrics only: no series kept
-    except ConfigError as exc:
+    except Exception as exc:  # refused input (ConfigError) or a bug: a row that says so, not a crash
         _delivered(beacon)
-        print(json.dumps({"status": "error", "reason": str(exc).splitlines()[0]}))
+        text = (str(exc).strip().splitlines() or [""])[0]
+        print(json.dumps({"status": "error", "reason": text if isinstance(exc, ConfigError) and text
+                          else f"{type(exc).__name__}: {text}"}))
         return 0
     m = stream.metrics(result)
     out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in m.items()}

@@ -12,6 +12,7 @@ non-finite output is a violation, said with the FMU and call it happened in.
 from __future__ import annotations
 
 import math
+import os
 import tempfile
 import zipfile
 from pathlib import Path
@@ -25,7 +26,7 @@ from ..config import catalog
 from ..config.scenario import load_scenario
 from ..engine.interrupt import INTERRUPT, Interrupt
 from ..engine.master import FMI_VERSIONS, NATIVE_PLATFORMS, ConfigError, Contract, type_of
-from ..engine.supervisor import Limits
+from ..engine.supervisor import Limits, sweep_stale
 from .run import run_scenario
 
 
@@ -65,6 +66,9 @@ def violations(fmu: Path | str, contract: Contract) -> list[str]:
     return [f"{fmu.name}: {f}" for f in found]
 
 
+SMOKE_PREFIX = "hfv-cosim-smoke-"  # then the pid of the command
+
+
 def smoke_violations(fmu: Path | str, contract: Contract, scenario: str = "nominal", seconds: float = 2.0,
                      limits: Limits = Limits(), build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
                      interrupt: Interrupt = INTERRUPT) -> tuple[list[str], str]:
@@ -72,7 +76,8 @@ def smoke_violations(fmu: Path | str, contract: Contract, scenario: str = "nomin
     sc = load_scenario(scenario)
     stop = min(sc.stop_time, sc.start_time + seconds)
     what = f"smoke run ({stop - sc.start_time:g} s of {sc.name})"
-    with tempfile.TemporaryDirectory(prefix="hfv-cosim-smoke-") as tmp:
+    sweep_stale(SMOKE_PREFIX)  # the folders of smoke runs whose command was killed
+    with tempfile.TemporaryDirectory(prefix=f"{SMOKE_PREFIX}{os.getpid()}-") as tmp:
         try:
             out = run_scenario(sc, tmp, controller=str(fmu), stop_time=stop, build_dir=build_dir, figures=False,
                                record_every=1, limits=limits, interrupt=interrupt)

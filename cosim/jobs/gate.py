@@ -29,7 +29,7 @@ class Case:
     message: str
     seconds: float = 0.0
     kind: str = "failure"
-    error_type: str = ""  # of an error: what happened to the process (crashed, timeout, out of memory)
+    category: str = ""  # what happened to the run: its status (crashed, timeout, discard, ...); '' for a bound
 
     @property
     def label(self) -> str:
@@ -41,10 +41,10 @@ def cases(metrics: dict, bounds: dict[str, float]) -> list[Case]:
     status = metrics["status"]
     message = "ok" if status == "ok" else f"{status}: {metrics.get('reason', '')}"
     if status in DIED:
-        out = [Case("run completes", False, message, metrics.get("wall_time", 0.0), kind="error", error_type=status)]
+        out = [Case("run completes", False, message, metrics.get("wall_time", 0.0), kind="error", category=status)]
         return out + [Case(f"max |{name}~| <= {bound:g}", False, f"not judged: the run {status} "
                            f"({metrics.get('reason', '')})", kind="skipped") for name, bound in bounds.items()]
-    out = [Case("run completes", status == "ok", message, metrics.get("wall_time", 0.0))]
+    out = [Case("run completes", status == "ok", message, metrics.get("wall_time", 0.0), category=status)]
     for name, bound in bounds.items():
         lo, hi = metrics.get(f"{name}_err_min", math.nan), metrics.get(f"{name}_err_max", math.nan)
         worst = max(abs(lo), abs(hi)) if math.isfinite(lo) and math.isfinite(hi) else math.nan
@@ -71,7 +71,7 @@ def junit_xml(suite: str, all_cases: list[Case]) -> str:
         elif c.kind == "skipped":
             lines += [head + ">", f'      <skipped message={quoteattr(c.message)}/>', "    </testcase>"]
         else:
-            kind = (c.error_type or "error") if c.kind == "error" else "bound"
+            kind = c.category or ("error" if c.kind == "error" else "bound")
             lines += [head + ">", f'      <{c.kind} message={quoteattr(c.message)} type={quoteattr(kind)}>'
                       f'{_escape(c.message)}</{c.kind}>', "    </testcase>"]
     lines += ["  </testsuite>", "</testsuites>", ""]

@@ -209,12 +209,12 @@ def check_margins(scenario: str, controller: str, min_gain_db: float | None, min
         unit = UNITS[kind]
         if nominal.get("status") in DIED:
             out.append(Case(name, False, f"the nominal loop's trial {nominal['status']}: {nominal.get('reason', '')}",
-                            kind="error", error_type=nominal["status"]))
+                            kind="error", category=nominal["status"]))
         elif not ok:
             out.append(Case(name, False, f"the nominal loop is not stable ({why})"))
         elif row.get("status") in DIED:
             out.append(Case(name, False, f"the trial at {value:g} {unit} {row['status']}: {row.get('reason', '')}",
-                            kind="error", error_type=row["status"]))
+                            kind="error", category=row["status"]))
         else:
             stable, why_not = criterion.judge(row, nominal.get("envelopes"))
             out.append(Case(name, stable, f"stable at {value:g} {unit}" if stable

@@ -111,14 +111,19 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     write_json(metrics_path, {"status": "running", "reason": f"the run had not ended; rows so far are in "
                                                              f"{csv_path.name}.part", **about})
     csv = CsvStream(csv_path)
+    for stale in (csv.part, csv_path):  # an earlier run's rows must not pass for this one's
+        stale.unlink(missing_ok=True)
     stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
-    sup = Supervised(limits, interrupt, progress=_time_progress(progress, sc.stop_time)) if limits else None
+    sup = Supervised(limits, interrupt, progress=_time_progress(progress, sc.stop_time),
+                     columns=len(master.record)) if limits else None
 
-    def abort() -> None:  # a second Ctrl-C: what was flushed becomes result.csv; nothing is left in $TMPDIR
+    def abort() -> None:  # a second Ctrl-C: every row recorded becomes result.csv; nothing is left in $TMPDIR
         where = ""
         if sup is not None:
             sup.kill()
-            where = f" while {sup.beacon.read().where()}" if sup.beacon else ""
+            if sup.beacon is not None:
+                where = f" while {sup.beacon.read().where()}"
+                append_rows(csv.part, *sup.beacon.pending_rows())
             sup.close()
         csv.close()
         if csv.part.exists():

@@ -4,7 +4,7 @@
  * (the controller contract, or a copy of the plant's model description): every variable holds
  * its initial value, set values are kept, and fmi2DoStep faults from FAULT_TIME on:
  * FAULT_SEGV writes through a null pointer, FAULT_ABORT calls abort(), FAULT_EXIT0 calls
- * exit(0), FAULT_HANG loops forever. */
+ * exit(0), FAULT_HANG loops forever, FAULT_FPE divides an integer by zero (SIGFPE on x86). */
 #include <signal.h>
 #include <stdlib.h>
 #include <string.h>
@@ -14,6 +14,7 @@
 #define FAULT_ABORT 2
 #define FAULT_EXIT0 3
 #define FAULT_HANG 4
+#define FAULT_FPE 5
 #include "fault_fmu_vars.h"
 
 typedef struct {
@@ -23,7 +24,8 @@ typedef struct {
     double t;
 } Inst;
 
-static volatile int *volatile nowhere = NULL;  /* volatile: the compiler cannot prove the write away */
+static volatile int *volatile nowhere = NULL;  /* volatile: the compiler cannot prove the fault away */
+static volatile int zero = 0, one = 1, sink;
 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String res,
                               const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging)
@@ -53,6 +55,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean x)
         case FAULT_ABORT: abort();
         case FAULT_EXIT0: exit(0);
         case FAULT_HANG: for (;;) {}
+        case FAULT_FPE: sink = one / zero; break;
         default: break;
         }
     }

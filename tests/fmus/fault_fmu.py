@@ -18,7 +18,7 @@ from fmpy import read_model_description
 from plant_fmu.build import fmi_headers_dir
 
 SOURCE = Path(__file__).resolve().parent.parent / "c" / "fault_fmu.c"
-KINDS = {"segv": "FAULT_SEGV", "abort": "FAULT_ABORT", "exit0": "FAULT_EXIT0", "hang": "FAULT_HANG"}
+KINDS = {"segv": "FAULT_SEGV", "abort": "FAULT_ABORT", "exit0": "FAULT_EXIT0", "hang": "FAULT_HANG", "fpe": "FAULT_FPE"}
 TYPES = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer", "Boolean": "Boolean",
          "String": "String"}
 
@@ -96,7 +96,7 @@ def _description(name: str, variables: list[Var]) -> str:
 
 def build_fault_fmu(dest: Path, name: str, variables: list[Var], kind: str = "segv",
                     fault_time: float = 0.2) -> Path:
-    """dest/NAME.fmu: these variables, and fmi2DoStep faulting (segv, abort, exit0, hang) from fault_time on.
+    """dest/NAME.fmu: these variables, and fmi2DoStep faulting (segv, abort, exit0, hang, fpe) from fault_time on.
     Compiled with the plant's warning flags."""
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:

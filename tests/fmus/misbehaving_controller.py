@@ -4,8 +4,7 @@ MODE, from FAULT_TIME on (0.5 s for the first four, 0.2 s for the others):
 - "crash" aborts its process; "discard" refuses to go on; "hang" sleeps for an hour;
   "half" has no delta_e output (it breaks the contract);
 - "segv" reads address 0 in `do_step` (a segmentation fault, as a buggy native call makes);
-- "sigbus", "sigfpe" raise those signals in `do_step`, as a bad memory map or an integer division by
-  zero in native code would;
+- "sigbus" reads a memory map past the end of its file (SIGBUS, as a truncated mapped file gives);
 - "abort-init" calls abort() while it is instantiated;
 - "exit0" ends its process with os._exit(0), mid-run;
 - "spin" loops forever inside `do_step`;
@@ -16,8 +15,9 @@ name cannot share a process.
 """
 
 import ctypes
+import mmap
 import os
-import signal
+import tempfile
 import time
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Real
@@ -52,8 +52,12 @@ class MisbehavingController(Fmi2Slave):
                 return False
             if MODE == "segv":
                 ctypes.string_at(0)
-            if MODE in ("sigbus", "sigfpe"):
-                os.kill(os.getpid(), signal.SIGBUS if MODE == "sigbus" else signal.SIGFPE)
+            if MODE == "sigbus":
+                with tempfile.TemporaryFile() as f:
+                    f.truncate(mmap.PAGESIZE)
+                    mapped = mmap.mmap(f.fileno(), mmap.PAGESIZE)
+                    f.truncate(0)
+                    mapped[0]  # the page is no longer backed by the file
             if MODE == "exit0":
                 os._exit(0)
             if MODE == "spin":
