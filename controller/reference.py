@@ -73,13 +73,19 @@ class Prefilter:
         return cached
 
     def advance(self, t: float, dt: float) -> None:
-        """Advance the filter state from t to t + dt, the command held between its step times."""
-        end = t + dt
+        """Advance the filter state from t to t + dt, the command held between its step times.
+
+        The segment that ends the step takes what is left of dt (all of it without a command step), not
+        the difference of two times, so that the step advances dt whatever the rounding of t (as the
+        native FMU's instance.c cuts a step)."""
+        end, done = t + dt, 0.0
         while t < end:
             nxt = min([ts for ts, _ in self.steps if t < ts < end] or [end])
+            length = nxt - t if nxt < end else dt - done
             cmd = self.command(t)
-            a00, a01, b0, a10, a11, b1 = self._zoh(nxt - t)
+            a00, a01, b0, a10, a11, b1 = self._zoh(length)
             self.x, self.dx = a00 * self.x + a01 * self.dx + b0 * cmd, a10 * self.x + a11 * self.dx + b1 * cmd
+            done += length
             t = nxt
 
     def outputs(self, t: float) -> tuple[float, float, float]:

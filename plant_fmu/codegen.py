@@ -33,8 +33,14 @@ LOG_CATEGORIES = {
 STEP_SIZE = "0.001"  # DefaultExperiment: start 0, the model's stop time, this step
 # Outputs that depend on time itself, not only through states and inputs (ModelSpec.time_dependent_outputs):
 # FMI 2 has no way to say so (time is no variable there); FMI 3 lists the independent variable among
-# their dependencies. FMI 3 wants exactly one independent variable with a value reference of its own:
-# the first one after the table's (which are 0 ... MODEL_N_REALS - 1), i.e. MODEL_N_REALS.
+# their dependencies. FMI 3 wants exactly one independent variable with a value reference of its own.
+#
+# FMI 3 value references are the variables' 1-based positions in ModelVariables: the table's variables
+# in table order (value reference = table index + FMI3_VR_BASE), then time. The standard reads the
+# `dependencies` of ModelStructure as value references; OMSimulator 3.x reads them as 1-based indices
+# into ModelVariables, as FMI 2 has them (its ComponentFMU3CS.cpp). With value reference = position,
+# both readings name the same variables (docs/plant.md, "Importing the plant").
+FMI3_VR_BASE = 1
 
 
 class _Independent(Variable):
@@ -62,13 +68,14 @@ def _attrs(pairs: list[tuple[str, str]]) -> str:
 
 
 def time_value_reference(model: ModelSpec) -> int:
-    """The value reference of the independent variable in the model's FMI 3 description."""
-    return len(model.variables)
+    """The value reference of the independent variable in the model's FMI 3 description (the last position)."""
+    return len(model.variables) + FMI3_VR_BASE
 
 
-def _vr_of(model: ModelSpec):
-    refs = {**model.value_reference, TIME.name: time_value_reference(model)}
-    return refs.__getitem__
+def fmi3_value_reference(model: ModelSpec) -> dict[str, int]:
+    """Every variable's FMI 3 value reference, time's included: its 1-based position in ModelVariables."""
+    return {**{name: vr + FMI3_VR_BASE for name, vr in model.value_reference.items()},
+            TIME.name: time_value_reference(model)}
 
 
 def _root(model: ModelSpec, identity: str, *extra: str) -> list[str]:
@@ -147,7 +154,7 @@ def _model_structure(model: ModelSpec, with_time: bool
     variables = model.variables
     names = {v.name for v in variables}
     assert set(model.time_dependent_outputs) <= names, "time_dependent_outputs names a variable the table lacks"
-    vr = _vr_of(model)
+    vr = fmi3_value_reference(model).__getitem__  # the same order as the table's
 
     def deps(v: Variable) -> list[str]:
         extra = [TIME.name] if with_time and v.name in model.time_dependent_outputs else []
@@ -211,11 +218,12 @@ _FMI3_TYPE = {"Real": "Float64", "Integer": "Int32"}
 def model_description_fmi3(model: ModelSpec, token: str) -> str:
     """The text of the FMI 3.0 modelDescription.xml for the given variable table.
 
-    The same model as `model_description` (same value references, units, structure), plus the
-    independent variable `time` that FMI 3 requires. token: the instantiationToken (the FMI 2 GUID).
-    The sources are described by sources/buildDescription.xml (`build_description`), not here.
+    The same model as `model_description` (units, structure; value references are positions, see
+    FMI3_VR_BASE), plus the independent variable `time` that FMI 3 requires, last. token: the
+    instantiationToken (the FMI 2 GUID). The sources are described by sources/buildDescription.xml
+    (`build_description`), not here.
     """
-    variables, name, vr = model.variables, model.name, _vr_of(model)
+    variables, name, vr = model.variables, model.name, fmi3_value_reference(model).__getitem__
     lines = [
         *_root(model, f'fmiVersion="3.0" modelName="{name}" instantiationToken={quoteattr(token)}'),
         f'  <ModelExchange modelIdentifier="{name}" canGetAndSetFMUState="true"'
@@ -227,7 +235,7 @@ def model_description_fmi3(model: ModelSpec, token: str) -> str:
         *_log_categories_and_default_experiment(model, "fmi3"),
         '  <ModelVariables>',
     ]
-    for v in (TIME, *variables):
+    for v in (*variables, TIME):
         derivative = str(vr(v.derivative_of)) if v.derivative_of else None
         attrs = _variable_attributes(v, vr(v.name)) + _value_attributes(v, derivative)
         lines.append(f'    <{_FMI3_TYPE[v.type]} {_attrs(attrs)}/>')
@@ -285,6 +293,7 @@ def c_header(model: ModelSpec, guid: str) -> str:
 #define MODEL_IDENTIFIER {model.name}
 #define MODEL_GUID "{guid}"
 #define MODEL_N_REALS {len(variables)}
+#define FMI3_VR_BASE {FMI3_VR_BASE}u /* FMI 3 value reference = these + FMI3_VR_BASE: its position in ModelVariables */
 #define MODEL_N_STATES {len(model.states)}
 #define MODEL_SOLVER_STEP_VR {refs["solver_step"]}
 #define MODEL_N_MEMORY {model.memory}

@@ -9,6 +9,7 @@ from scipy.integrate import solve_ivp
 
 from plant_fmu.trim import PlantModel
 from plant_fmu.variables import BY_NAME, STATES
+from plant_fmu import codegen
 
 # A perturbed start, so that the short period and both bending modes move.
 START = {"Q_init": 0.01, "eta1_dot_init": 0.5, "eta2_dot_init": -0.5}
@@ -176,7 +177,8 @@ def test_a_serialized_state_with_an_integer_out_of_range_is_refused(make_instanc
 
     inst = make_instance("cs")
     blob = bytearray(inst.serialize(inst.save()))
-    offset = 40 + 8 * inst.vr["noise_seed"]  # magic, interface, four ints, time, last time; then r[]
+    index = inst.vr["noise_seed"] - (codegen.FMI3_VR_BASE if inst.version == 3 else 0)  # its place in the table
+    offset = 40 + 8 * index  # magic, interface, four ints, time, last time; then r[]
     assert struct.unpack_from("<d", blob, offset)[0] == 0.0
     struct.pack_into("<d", blob, offset, seed)
     with pytest.raises(FMICallException):

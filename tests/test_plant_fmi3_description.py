@@ -63,23 +63,68 @@ def test_fmpy_accepts_the_fmi3_description_against_schema_and_its_rules(written,
 
 
 def test_fmi3_declares_time_as_the_one_independent_variable_with_a_value_reference_of_its_own(md3):
-    """FMI 3 requires exactly one independent variable; its value reference follows the table's."""
+    """FMI 3 requires exactly one independent variable; it comes last, after the table's variables."""
     (time,) = [v for v in md3.modelVariables if v.causality == "independent"]
     assert (time.name, time.type, time.variability, time.unit) == ("time", "Float64", "continuous", "s")
     assert time.start is None and time.initial is None
-    assert time.valueReference == codegen.time_value_reference(PLANT)
+    assert time.valueReference == codegen.time_value_reference(PLANT) == len(md3.modelVariables)
     assert time.valueReference not in {v.valueReference for v in md3.modelVariables if v is not time}
 
 
-def test_every_fmi2_variable_is_in_fmi3_with_the_same_reference_causality_variability_unit_and_start(md2, md3):
-    """Every FMI 2 variable, and only `time` besides: Real as Float64, Integer as Int32, all else equal."""
+def test_every_fmi3_value_reference_is_its_1_based_position_in_model_variables(md3):
+    """So that a reader that takes `dependencies` as positions (OMSimulator 3.x) finds what the standard's
+    value references name."""
+    assert [v.valueReference for v in md3.modelVariables] == list(range(1, len(md3.modelVariables) + 1))
+
+
+def _dependencies(text: str) -> list[tuple[str, str, list[int]]]:
+    """(tag, unknown's value reference, its `dependencies` numbers) of every ModelStructure entry of an FMI 3
+    description."""
+    import xml.etree.ElementTree as ET
+
+    structure = ET.fromstring(text).find("ModelStructure")
+    return [(e.tag, e.get("valueReference"), [int(x) for x in e.get("dependencies", "").split()])
+            for e in structure]
+
+
+@pytest.mark.parametrize("model", ["plant", "reference"])
+def test_both_readings_of_fmi3_dependencies_resolve_every_entry_to_the_same_variables(model):
+    """The standard's (value references) and OMSimulator's (1-based positions in ModelVariables) readings of
+    every `dependencies` entry name the same existing variables, and the standard's reading still gives
+    the FMI 2 description's dependencies (plus time where it belongs)."""
+    import xml.etree.ElementTree as ET
+
+    from plant_fmu.reference_variables import REFERENCE
+
+    spec = PLANT if model == "plant" else REFERENCE
+    text = codegen.model_description_fmi3(spec, codegen.guid_for(spec))
+    variables = list(ET.fromstring(text).find("ModelVariables"))
+    by_vr = {int(v.get("valueReference")): v.get("name") for v in variables}
+    by_position = {i + 1: v.get("name") for i, v in enumerate(variables)}
+    entries = _dependencies(text)
+    assert entries and any(deps for _, _, deps in entries)
+    for _, unknown, deps in entries:
+        assert by_vr[int(unknown)] == by_position[int(unknown)]
+        for d in deps:
+            assert d in by_vr and d in by_position and by_vr[d] == by_position[d], (unknown, d)
+    fmi2 = {v.name: v for v in spec.variables}
+    for tag, unknown, deps in entries:
+        if tag in ("Output", "ContinuousStateDerivative"):
+            name = by_vr[int(unknown)]
+            expected = set(fmi2[name].depends) | ({"time"} if name in spec.time_dependent_outputs else set())
+            assert {by_vr[d] for d in deps} == expected, name
+
+
+def test_every_fmi2_variable_is_in_fmi3_with_the_same_causality_variability_unit_and_start(md2, md3):
+    """Every FMI 2 variable, and only `time` besides: Real as Float64, Integer as Int32, the value reference
+    one more (a position, not an index), all else equal."""
     declared = {v.name: v for v in md3.modelVariables}
     assert set(declared) == {v.name for v in md2.modelVariables} | {"time"}
     fmi3_type = {"Real": "Float64", "Integer": "Int32"}
     for v2 in md2.modelVariables:
         v3 = declared[v2.name]
         assert (v3.valueReference, v3.causality, v3.variability, v3.initial) == (
-            v2.valueReference, v2.causality, v2.variability, v2.initial), v2.name
+            v2.valueReference + codegen.FMI3_VR_BASE, v2.causality, v2.variability, v2.initial), v2.name
         assert (v3.type, v3.unit, v3.displayUnit, v3.nominal) == (
             fmi3_type[v2.type], v2.unit, v2.displayUnit, v2.nominal), v2.name
         assert v3.start == v2.start and v3.description == v2.description, v2.name
@@ -93,7 +138,7 @@ def test_fmi3_derivative_attributes_refer_to_the_state_by_value_reference(md2, m
             assert v3.derivative.name == by_name2[v3.name].derivative.name == v3.name[4:-1]
     raw = {line.split('name="')[1].split('"')[0]: line for line in codegen.model_description_fmi3(
         PLANT, TOKEN).splitlines() if line.lstrip().startswith("<Float64")}
-    assert f'derivative="{VALUE_REFERENCE["V"]}"' in raw["der(V)"]
+    assert f'derivative="{VALUE_REFERENCE["V"] + codegen.FMI3_VR_BASE}"' in raw["der(V)"]
 
 
 def _structure(unknowns) -> list[tuple[str, frozenset[str] | None]]:

@@ -69,6 +69,8 @@ class Adapter:
     def __init__(self, md, lib):
         self.lib = lib
         self.inputs = [v.valueReference for v in md.modelVariables if v.causality == "input"]
+        refs = {v.name: v.valueReference for v in md.modelVariables}
+        self.state_vrs = [refs[name] for name in STATES]  # as the description numbers them (FMI 3: positions)
 
     def __getattr__(self, step):
         try:
@@ -396,7 +398,7 @@ def make_machine(fmi: Adapter, n_reals: int):
                 assert t <= last <= t + h, f"lastSuccessfulTime {last} outside the step from {t} by {h}"
             if code == DISCARD:  # the last good state is kept, and readable
                 out = (c_double * N_STATES)()
-                assert fmi.get_real(self.c, vr_array(range(N_STATES)), N_STATES, out, N_STATES) == OK
+                assert fmi.get_real(self.c, vr_array(fmi.state_vrs), N_STATES, out, N_STATES) == OK
                 assert all(math.isfinite(v) for v in out)
             return code
 

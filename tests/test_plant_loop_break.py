@@ -130,7 +130,7 @@ def test_a_serialized_state_with_a_corrupt_command_history_is_refused(make_insta
     inst = make_instance("cs", delay_Phi=3 * H)
     applied_series(inst, "Phi", commands(10, inst.get("Phi")[0]))
     blob = bytearray(inst.serialize(inst.save()))
-    n_reals = max(inst.vr.values()) + 1 - (inst.version == 3)  # FMI 3 lists time after the table
+    n_reals = len(inst.vr) - (inst.version == 3)  # the table's variables (FMI 3 also lists time)
     count = 40 + 8 * n_reals  # header and Dynamic's fields, r[] of the variables, then the first channel's count
     assert 1 <= struct.unpack_from("<d", blob, count)[0] <= DELAY_RECORDS
     for bad in (-1.0, 1e6, 2.5):

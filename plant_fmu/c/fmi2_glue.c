@@ -33,7 +33,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 {
     Fmi2Instance *self;
     const char *why = NULL;
-    (void)fmuResourceLocation;
     (void)visible;
     if (!functions || !functions->allocateMemory || !functions->freeMemory) return NULL;
     if (!instanceName || !*instanceName) why = "fmi2Instantiate: missing instance name";
@@ -56,6 +55,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     self->core.loggingOn = loggingOn ? 1 : 0;
     self->core.printf_logger = 1;
+    if (inst_read_start_values(&self->core, fmuResourceLocation)) {
+        inst_free_name(&self->core);
+        functions->freeMemory(self);
+        return NULL;
+    }
     return self;
 }
 
@@ -150,7 +154,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!inst) return fmi2Error;
     if (nvr > 0 && !value) return (fmi2Status)inst_fail(inst, "NULL array");
     if (inst_check_settable(inst, vr, nvr, TYPE_INTEGER) != STATUS_OK) return fmi2Error;
-    for (i = 0; i < nvr; i++) inst->d.r[vr[i]] = (double)value[i];
+    for (i = 0; i < nvr; i++) inst_set_value(inst, vr[i], (double)value[i]);
     inst_changed(inst);
     return fmi2OK;
 }

@@ -31,9 +31,9 @@ static void release(void *p) { free(p); }
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
-static fmi3Instance instantiate(Interface interface, fmi3String instanceName, fmi3String token, fmi3Boolean loggingOn,
-                                fmi3InstanceEnvironment environment, fmi3LogMessageCallback logMessage,
-                                const char *refused)
+static fmi3Instance instantiate(Interface interface, fmi3String instanceName, fmi3String token, fmi3String resources,
+                                fmi3Boolean loggingOn, fmi3InstanceEnvironment environment,
+                                fmi3LogMessageCallback logMessage, const char *refused)
 {
     Fmi3Instance *self;
     const char *why = refused;
@@ -54,6 +54,12 @@ static fmi3Instance instantiate(Interface interface, fmi3String instanceName, fm
     }
     self->core.loggingOn = loggingOn ? 1 : 0;
     self->core.time_readable = 1;
+    self->core.vr_base = FMI3_VR_BASE;
+    if (inst_read_start_values(&self->core, resources)) {
+        inst_free_name(&self->core);
+        free(self);
+        return NULL;
+    }
     return self;
 }
 
@@ -62,10 +68,9 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage)
 {
-    (void)resourcePath;
     (void)visible;
-    return instantiate(INTERFACE_MODEL_EXCHANGE, instanceName, instantiationToken, loggingOn, instanceEnvironment,
-                       logMessage, NULL);
+    return instantiate(INTERFACE_MODEL_EXCHANGE, instanceName, instantiationToken, resourcePath, loggingOn,
+                       instanceEnvironment, logMessage, NULL);
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
@@ -77,13 +82,12 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate)
 {
-    (void)resourcePath;
     (void)visible;
     (void)earlyReturnAllowed; /* the FMU never returns early: allowing it changes nothing */
     (void)requiredIntermediateVariables;
     (void)intermediateUpdate;
-    return instantiate(INTERFACE_CO_SIMULATION, instanceName, instantiationToken, loggingOn, instanceEnvironment,
-                       logMessage,
+    return instantiate(INTERFACE_CO_SIMULATION, instanceName, instantiationToken, resourcePath, loggingOn,
+                       instanceEnvironment, logMessage,
                        eventModeUsed ? "fmi3InstantiateCoSimulation: eventModeUsed, but the FMU has no event mode "
                                        "(hasEventMode=\"false\")"
                        : nRequiredIntermediateVariables > 0
@@ -211,7 +215,7 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], si
     SCALARS(inst, nvr, nValues);
     if (nvr > 0 && !values) return (fmi3Status)inst_fail(inst, "NULL array");
     if (inst_check_settable(inst, vr, nvr, TYPE_INTEGER) != STATUS_OK) return fmi3Error;
-    for (i = 0; i < nvr; i++) inst->d.r[vr[i]] = (double)values[i];
+    for (i = 0; i < nvr; i++) inst_set_value(inst, vr[i], (double)values[i]);
     inst_changed(inst);
     return fmi3OK;
 }

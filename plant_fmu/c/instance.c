@@ -1,6 +1,8 @@
+#include <ctype.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "instance.h"
@@ -80,8 +82,97 @@ int inst_init(Instance *inst, Interface interface, const char *name, LogFunction
     inst->allocate = allocate;
     inst->release = release;
     inst->logCalls = 1;
+    for (len = 0; len < NR; len++) inst->start[len] = model_variables[len].start;
     inst_set_defaults(inst);
     return 0;
+}
+
+/* The folder a resource location names: a path as it is, a file: URI without its scheme and host, with
+ * its %XX escapes decoded (and without the slash before a Windows drive letter). 0 if it does not fit. */
+static int resource_folder(const char *location, char *out, size_t size)
+{
+    const char *p = location;
+    size_t n = 0;
+    if (strncmp(p, "file:", 5) == 0) {
+        p += 5;
+        if (strncmp(p, "//", 2) == 0) { /* file://host/path: the host is this machine */
+            p += 2;
+            while (*p && *p != '/') p++;
+        }
+        if (p[0] == '/' && isalpha((unsigned char)p[1]) && p[2] == ':') p++; /* file:///C:/dir */
+    }
+    for (; *p; p++) {
+        int c = (unsigned char)*p;
+        if (c == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
+            char hex[3] = {p[1], p[2], 0};
+            c = (int)strtol(hex, NULL, 16);
+            p += 2;
+        }
+        if (n + 1 >= size) return 0;
+        out[n++] = (char)c;
+    }
+    while (n > 0 && (out[n - 1] == '/' || out[n - 1] == '\\')) n--;
+    out[n] = 0;
+    return 1;
+}
+
+static int start_value_line(Instance *inst, char *line, int number)
+{
+    char *name, *kind, *value, *end, *hash = strchr(line, '#');
+    size_t i;
+    if (hash) *hash = 0;
+    name = strtok(line, " \t\r\n");
+    if (!name) return 0; /* blank or a comment */
+    kind = strtok(NULL, " \t\r\n");
+    value = strtok(NULL, " \t\r\n");
+    if (!kind || !value) {
+        inst_log(inst, STATUS_ERROR, "%s line %d: expected NAME KIND VALUE", START_VALUES_FILE, number);
+        return 1;
+    }
+    for (i = 0; i < NR; i++)
+        if (strcmp(model_variables[i].name, name) == 0) break;
+    if (i == NR || model_variables[i].causality != CAUSALITY_PARAMETER) {
+        inst_log(inst, STATUS_ERROR, "%s line %d: %s is not a parameter of this FMU", START_VALUES_FILE, number,
+                 name);
+        return 1;
+    }
+    if (strcmp(kind, "f64") == 0 && model_variables[i].type == TYPE_REAL && strlen(value) == 16) {
+        unsigned long long bits = strtoull(value, &end, 16);
+        double x;
+        memcpy(&x, &bits, sizeof x);
+        if (*end == 0 && isfinite(x)) {
+            inst->start[i] = x;
+            return 0;
+        }
+    } else if (strcmp(kind, "i32") == 0 && model_variables[i].type == TYPE_INTEGER) {
+        long k = strtol(value, &end, 10);
+        if (*end == 0 && k >= -2147483647L - 1 && k <= 2147483647L) {
+            inst->start[i] = (double)k;
+            return 0;
+        }
+    }
+    inst_log(inst, STATUS_ERROR, "%s line %d: %s %s is not a value of %s", START_VALUES_FILE, number, kind, value,
+             name);
+    return 1;
+}
+
+int inst_read_start_values(Instance *inst, const char *resources)
+{
+    char path[1024], line[512];
+    FILE *f;
+    int number = 0, bad = 0;
+    size_t n;
+    if (!resources || !*resources) return 0;
+    if (!resource_folder(resources, path, sizeof path - sizeof START_VALUES_FILE - 1)) return 0;
+    n = strlen(path);
+    path[n] = '/';
+    memcpy(path + n + 1, START_VALUES_FILE, sizeof START_VALUES_FILE);
+    f = fopen(path, "r");
+    if (!f) return 0; /* none bound: the table's start values */
+    while (!bad && fgets(line, sizeof line, f)) bad = start_value_line(inst, line, ++number);
+    fclose(f);
+    if (!bad) inst_set_defaults(inst);
+    return bad;
 }
 
 void inst_free_name(Instance *inst)
@@ -102,7 +193,7 @@ void inst_set_defaults(Instance *inst)
 {
     int i;
     memset(&inst->d, 0, sizeof inst->d);
-    for (i = 0; i < NR; i++) inst->d.r[i] = model_variables[i].start;
+    for (i = 0; i < NR; i++) inst->d.r[i] = inst->start[i];
     inst->d.state = Instantiated;
     derive_discrete(inst, 1);
 }
@@ -196,13 +287,26 @@ Status inst_exit_initialization(Instance *inst)
 
 /* ---------------------------------------------------------------- variables */
 
+/* The table index of a value reference (NR: time, in FMI 3), or NR + 1 for none. */
+static uint32_t index_of(const Instance *inst, uint32_t vr)
+{
+    return vr < inst->vr_base || vr - inst->vr_base > NR ? NR + 1 : vr - inst->vr_base;
+}
+
+static int is_time(const Instance *inst, uint32_t vr)
+{
+    return inst->time_readable && index_of(inst, vr) == NR;
+}
+
 Status inst_check_readable(Instance *inst, const uint32_t vr[], size_t nvr, VariableType type)
 {
     size_t i;
     if (nvr > 0 && !vr) return inst_fail(inst, "NULL array");
-    for (i = 0; i < nvr; i++)
-        if (vr[i] >= NR || model_variables[vr[i]].type != type)
+    for (i = 0; i < nvr; i++) {
+        uint32_t k = index_of(inst, vr[i]);
+        if (k >= NR || model_variables[k].type != type)
             return inst_fail(inst, "unknown value reference %u", (unsigned)vr[i]);
+    }
     return STATUS_OK;
 }
 
@@ -211,17 +315,18 @@ Status inst_get_reals(Instance *inst, const uint32_t vr[], size_t nvr, double va
     size_t i;
     if (nvr > 0 && (!vr || !value)) return inst_fail(inst, "NULL array");
     for (i = 0; i < nvr; i++)
-        if (!(inst->time_readable && vr[i] == NR) && inst_check_readable(inst, vr + i, 1, TYPE_REAL) != STATUS_OK)
+        if (!is_time(inst, vr[i]) && inst_check_readable(inst, vr + i, 1, TYPE_REAL) != STATUS_OK)
             return STATUS_ERROR;
     refresh(inst);
     for (i = 0; i < nvr; i++) {
-        if (vr[i] == NR) {
+        uint32_t k = index_of(inst, vr[i]);
+        if (k == NR) {
             value[i] = inst->d.time;
             continue;
         }
-        value[i] = inst->d.r[vr[i]];
+        value[i] = inst->d.r[k];
         if (!isfinite(value[i]))
-            return inst_fail(inst, "%s is not finite (%g)", model_variables[vr[i]].name, value[i]);
+            return inst_fail(inst, "%s is not finite (%g)", model_variables[k].name, value[i]);
     }
     return STATUS_OK;
 }
@@ -229,7 +334,12 @@ Status inst_get_reals(Instance *inst, const uint32_t vr[], size_t nvr, double va
 double inst_value(Instance *inst, uint32_t vr)
 {
     refresh(inst);
-    return inst->d.r[vr];
+    return inst->d.r[index_of(inst, vr)];
+}
+
+void inst_set_value(Instance *inst, uint32_t vr, double value)
+{
+    inst->d.r[index_of(inst, vr)] = value;
 }
 
 static int before_start(const Instance *inst)
@@ -243,10 +353,11 @@ Status inst_check_settable(Instance *inst, const uint32_t vr[], size_t nvr, Vari
     if (nvr > 0 && !vr) return inst_fail(inst, "NULL array");
     for (i = 0; i < nvr; i++) {
         const VariableInfo *v;
-        if (inst->time_readable && vr[i] == NR) return inst_fail(inst, "time is the independent variable and cannot be set");
-        if (vr[i] >= NR || model_variables[vr[i]].type != type)
+        uint32_t k = index_of(inst, vr[i]);
+        if (is_time(inst, vr[i])) return inst_fail(inst, "time is the independent variable and cannot be set");
+        if (k >= NR || model_variables[k].type != type)
             return inst_fail(inst, "unknown value reference %u", (unsigned)vr[i]);
-        v = &model_variables[vr[i]];
+        v = &model_variables[k];
         if (v->causality == CAUSALITY_OUTPUT || v->causality == CAUSALITY_LOCAL)
             return inst_fail(inst, "%s is calculated by the FMU and cannot be set", v->name);
         if (v->variability == VARIABILITY_FIXED && !before_start(inst))
@@ -264,8 +375,8 @@ Status inst_set_reals(Instance *inst, const uint32_t vr[], size_t nvr, const dou
     if (inst_check_settable(inst, vr, nvr, TYPE_REAL) != STATUS_OK) return STATUS_ERROR;
     for (i = 0; i < nvr; i++)
         if (!isfinite(value[i]))
-            return inst_fail(inst, "value %g for %s is not finite", value[i], model_variables[vr[i]].name);
-    for (i = 0; i < nvr; i++) inst->d.r[vr[i]] = value[i];
+            return inst_fail(inst, "value %g for %s is not finite", value[i], model_variables[index_of(inst, vr[i])].name);
+    for (i = 0; i < nvr; i++) inst->d.r[index_of(inst, vr[i])] = value[i];
     inst_changed(inst);
     return STATUS_OK;
 }
@@ -390,16 +501,20 @@ static Status discard(Instance *inst, double t)
 }
 
 /* Integrate the states from t to t_end in solver steps of at most h; the time reached, or -1 with a discard. */
-static int integrate(Instance *inst, double *t, double t_end, double h)
+/* Integrate `duration` from *t in sub-steps of at most h; *t ends at t_end. The sub-steps are cut from the
+ * duration, not from the end time, so that a step integrates what it was asked for whatever the rounding of
+ * its start time (masters count time differently: k h, or a sum of steps). */
+static int integrate(Instance *inst, double *t, double t_end, double duration, double h)
 {
-    while (*t < t_end) {
-        double dt = t_end - *t;
-        int last = dt <= h * (1.0 + 1e-9); /* a last sub-step that is partial, or absorbs round-off */
-        if (!last) dt = h;
+    double left = duration;
+    while (left > 0) {
+        int last = left <= h * (1.0 + 1e-9); /* a last sub-step that is partial, or absorbs round-off */
+        double dt = last ? left : h;
         if (rk4_step(derivative_function, inst, *t, inst->d.r, inst->x_new, NX, dt, inst->work) ||
             model_check_state(inst->d.r, inst->x_new, inst->reason))
             return 1;
         memcpy(inst->d.r, inst->x_new, sizeof inst->x_new);
+        left = last ? 0.0 : left - dt;
         *t = last ? t_end : *t + dt;
     }
     return 0;
@@ -407,7 +522,7 @@ static int integrate(Instance *inst, double *t, double t_end, double h)
 
 Status inst_do_step(Instance *inst, double t0, double step)
 {
-    double t, t_end, h;
+    double t, t_end, h, done = 0.0;
     if (!isfinite(t0) || !isfinite(step)) return inst_fail(inst, "non-finite time %g or step %g", t0, step);
     if (!(step > 0)) return inst_fail(inst, "communicationStepSize %g must be positive", step);
     if (fabs(t0 - inst->d.time) > 1e-9 * fmax(1.0, fabs(inst->d.time)))
@@ -416,18 +531,21 @@ Status inst_do_step(Instance *inst, double t0, double step)
     h = fmin(inst->d.r[MODEL_SOLVER_STEP_VR], model_max_step(inst->d.r));
     t = t0;
     t_end = t0 + step;
-    /* The step is cut at the model's time events; its discrete variables hold between them. */
+    /* The step is cut at the model's time events; its discrete variables hold between them. The segment
+     * that ends the step takes what is left of `step`: without an event, the whole step, exactly. */
     while (t < t_end) {
         const double event = model_next_event_time(inst->d.r, t);
         const double segment_end = event < t_end ? event : t_end;
+        const double duration = segment_end < t_end ? segment_end - t : step - done;
         model_update_discrete(inst->d.r, t);
-        if (model_advance(inst->d.r, inst->x_new, t, segment_end - t)) {
+        if (model_advance(inst->d.r, inst->x_new, t, duration)) {
             if (model_check_state(inst->d.r, inst->x_new, inst->reason)) return discard(inst, t);
             memcpy(inst->d.r, inst->x_new, sizeof inst->x_new);
             t = segment_end;
-        } else if (integrate(inst, &t, segment_end, h)) {
+        } else if (integrate(inst, &t, segment_end, duration, h)) {
             return discard(inst, t);
         }
+        done += duration;
     }
     inst->d.time = t_end;
     inst->d.lastSuccessfulTime = t_end;

@@ -82,9 +82,11 @@ typedef struct Instance {
     FreeFunction release;
     int loggingOn;
     int logCalls;
-    int time_readable;  /* FMI 3: value reference NR is the independent variable, time (read only) */
+    int time_readable;  /* FMI 3: value reference NR + vr_base is the independent variable, time (read only) */
+    uint32_t vr_base;   /* the value reference of table index 0: 0 in FMI 2, FMI3_VR_BASE in FMI 3 */
     int printf_logger;  /* FMI 2: the logger treats a message as a format string */
     Dynamic d;
+    double start[NR];   /* the values every (re)start begins from: the table's, or those of resources/START_VALUES_FILE */
     double x_new[NX];
     double work[5 * NX];
     char reason[MODEL_REASON_SIZE];
@@ -95,6 +97,15 @@ int inst_init(Instance *inst, Interface interface, const char *name, LogFunction
               AllocateFunction allocate, FreeFunction release);
 void inst_free_name(Instance *inst);
 void inst_set_defaults(Instance *inst);
+
+/* Start values bound by whoever packed this copy of the FMU (hfv-cosim export-ssp), read once at
+ * instantiation from START_VALUES_FILE in the FMU's resources, so that every importer runs it with them:
+ * one variable a line, "NAME f64 BITS [decimal]" (BITS: the IEEE 754 double's 16 hexadecimal digits, so
+ * no locale and no rounding is involved) or "NAME i32 INTEGER"; '#' begins a comment. Only parameters.
+ * `resources` is the resource folder as a path or a file: URI (FMI 2), or NULL. Nonzero (logged) if the
+ * file is there and wrong. */
+#define START_VALUES_FILE "start_values.txt"
+int inst_read_start_values(Instance *inst, const char *resources);
 
 #if defined(__GNUC__)
 #define PRINTF_LIKE(f, a) __attribute__((format(printf, f, a)))
@@ -122,6 +133,7 @@ Status inst_set_reals(Instance *inst, const uint32_t vr[], size_t nvr, const dou
 /* After values were written into d.r directly (integers). */
 void inst_changed(Instance *inst);
 double inst_value(Instance *inst, uint32_t vr);
+void inst_set_value(Instance *inst, uint32_t vr, double value); /* of a value reference inst_check_settable passed */
 Status inst_no_variables_of_type(Instance *inst, const uint32_t vr[], size_t nvr);
 
 /* FMU states and their serialization. */

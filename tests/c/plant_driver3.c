@@ -17,8 +17,10 @@
 
 static int logged = 0;
 
-/* The independent variable of FMI 3.0: the value reference after the model's variables. */
-static const fmi3ValueReference time_vr = MODEL_N_REALS;
+/* FMI 3.0 value references are positions in ModelVariables: the table's index + FMI3_VR_BASE, and the
+ * independent variable after the model's variables. */
+#define VR3(vr) ((fmi3ValueReference)((vr) + FMI3_VR_BASE))
+static const fmi3ValueReference time_vr = VR3(MODEL_N_REALS);
 
 /* The instance environment is the instance name, for the log lines (FMI 3.0 passes no name). */
 static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message)
@@ -54,7 +56,7 @@ static fmi3Instance start(int cosimulation)
 
 static void cosimulation(void)
 {
-    fmi3ValueReference all[MODEL_N_REALS], in[2] = {vr_Phi, vr_delta_e}, bad = 99999, with_time[2];
+    fmi3ValueReference all[MODEL_N_REALS], in[2] = {VR3(vr_Phi), VR3(vr_delta_e)}, bad = 99999, with_time[2];
     fmi3Float64 values[MODEL_N_REALS], u[2], nan_value = NAN, last = 0, now[2], zero = 0;
     fmi3FMUState state = NULL, copy = NULL;
     fmi3Boolean event = fmi3False, terminate = fmi3False, early = fmi3False;
@@ -64,7 +66,7 @@ static void cosimulation(void)
     fmi3Instance c = start(1);
 
     for (i = 0; i < MODEL_N_REALS; i++)
-        if (model_variables[i].type == TYPE_REAL) all[n_real++] = (fmi3ValueReference)i;
+        if (model_variables[i].type == TYPE_REAL) all[n_real++] = VR3(i);
     EXPECT(fmi3GetFloat64(c, in, 2, u, 2), fmi3OK);
     for (k = 0; k < 2000; k++) {
         u[1] += 1e-6 * sin(k * 0.01);
@@ -76,7 +78,7 @@ static void cosimulation(void)
             EXPECT(fmi3GetFMUState(c, &state), fmi3OK);
             /* the independent variable is readable, alone and among the others */
             with_time[0] = time_vr;
-            with_time[1] = vr_V;
+            with_time[1] = VR3(vr_V);
             EXPECT(fmi3GetFloat64(c, with_time, 2, now, 2), fmi3OK);
             CHECK(now[0] == last && now[1] == values[vr_V]);
         }
@@ -112,6 +114,8 @@ static void cosimulation(void)
     EXPECT(fmi3FreeFMUState(c, &state), fmi3OK);
 
     /* misuse */
+    EXPECT(fmi3GetFloat64(c, &bad, 1, values, 1), fmi3Error);
+    bad = 0; /* below the first position: no variable */
     EXPECT(fmi3GetFloat64(c, &bad, 1, values, 1), fmi3Error);
     EXPECT(fmi3Reset(c), fmi3OK);
     EXPECT(fmi3SetFloat64(c, in, 1, &nan_value, 1), fmi3Error);
