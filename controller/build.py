@@ -32,7 +32,7 @@ HERE = Path(__file__).parent
 FMU_SCRIPTS = HERE / "fmus"
 LAW_MODULES = ("__init__.py", "contract.py", "reference.py", "lqr.py", "fuzzy.py", "critic.py",
                "backstepping_params.py", "sacd_params.py", "sacd_velocity.py", "sacd_altitude.py", "sacd.py",
-               "rbf.py", "nbc_params.py", "nbc.py")
+               "rbf.py", "nbc_params.py", "nbc.py", "start_values.py")
 WRAPPER_SUPPORT = "fmu_support.py"  # in fmus/, beside the wrappers; bundled into the laws package
 IMPORT_LINE = "from controller import "
 SUPPORT_IMPORT = "from controller.fmus import "

@@ -32,7 +32,7 @@ from .jobs.contract_check import smoke_violations, violations
 from .jobs.gate import Case, cases, write_junit
 from .jobs.margins import CHANNELS, check_margins, find_margins, margin_case_names
 from .jobs.run import prepare, run_scenario
-from .jobs.ssp import export_ssp
+from .jobs.ssp import README, export_ssp
 from .reporting.progress import ProgressBar
 from .reporting.results import probe_outputs
 
@@ -244,6 +244,9 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     out = export_ssp(master, target, sc.name, sc.start_time, sc.stop_time, sc.step)
     print(f"wrote {out} ({len(master.system.components)} FMUs, {len(master.connections)} connections, "
           f"step {sc.step:g} s, stop {sc.stop_time:g} s)")
+    print(f"  an SSP cannot ask for Gauss-Seidel: other tools run it with the Jacobi scheme; compare with\n"
+          f"  hfv-cosim run --scenario {args.scenario} --scheme jacobi"
+          + (f" --controller {args.controller}" if args.controller else "") + f"   ({README} in the package)")
     return 0
 
 

@@ -17,6 +17,7 @@ from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, In
 from pythonfmu.enums import Fmi2Status
 
 from . import contract  # the laws package this module is bundled into
+from .start_values import START_VALUES_FILE, parse_start_values
 
 PARAMETER = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
 OUTPUT = dict(causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
@@ -48,8 +49,16 @@ class LawSlave(Fmi2Slave):
             with open(path) as f:
                 baked = json.load(f)
         baked = self.baked_defaults(baked)
+        path = os.path.join(self.resources or "", START_VALUES_FILE)  # values an exporter bound into this copy
+        bound = {}
+        if self.resources and os.path.exists(path):
+            with open(path, encoding="utf-8") as f:
+                bound = parse_start_values(f.read())
+        unknown = sorted(set(bound) - {name for name, *_ in self.fields()})
+        if unknown:
+            raise ValueError(f"{START_VALUES_FILE}: {unknown[0]} is not a parameter of this FMU")
         for name, kind, default, doc in self.fields():
-            setattr(self, name, kind(baked.get(name, default)))
+            setattr(self, name, kind(bound.get(name, baked.get(name, default))))
             self.register_variable(KINDS[kind](name, description=doc, **PARAMETER))
         starts = baked.get("input_starts", {})  # the inputs' start values (controllers: the trim point)
         for name in self.inputs:
