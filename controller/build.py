@@ -14,6 +14,7 @@ import re
 import shutil
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import zipfile
 from pathlib import Path
@@ -45,7 +46,8 @@ class ControllerBuildError(RuntimeError):
 def laws_digest() -> str:
     """Hash of the law modules and FMU scripts: names the bundled package and stamps builds."""
     h = hashlib.sha256(__version__.encode())  # the version is in every FMU's generationTool
-    for path in [*(HERE / m for m in LAW_MODULES), *sorted(FMU_SCRIPTS.glob("*.py")), Path(__file__)]:
+    for path in [*(HERE / m for m in LAW_MODULES), *sorted(FMU_SCRIPTS.glob("*.py")), Path(__file__),
+                 HERE / "c" / "python_global.c"]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()
@@ -124,7 +126,8 @@ def _build_here(script_name: str, out: Path, extra_files: dict[str, str] | None 
 
 
 def _stamp_generation_tool(built: Path, dest: Path) -> None:
-    """Copy an FMU, its modelDescription's generationTool saying which hfv-cosim built it (with what)."""
+    """Copy an FMU, its modelDescription's generationTool saying which hfv-cosim built it (with what), and its
+    linux64 binary made loadable by a plain C host where possible (`c_host_ready`)."""
     with zipfile.ZipFile(built) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as out:
         for item in src.infolist():
             data = src.read(item)
@@ -132,7 +135,52 @@ def _stamp_generation_tool(built: Path, dest: Path) -> None:
                 data = re.sub(rb'generationTool="([^"]*)"',
                               lambda m: b'generationTool="hfv-cosim %s (%s)"' % (__version__.encode(), m.group(1)),
                               data, count=1)
+            if item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
+                ready = c_host_ready(data)
+                if ready is not None:
+                    data, shim = ready
+                    out.writestr(f"binaries/linux64/{PYTHON_GLOBAL_LIBRARY}", shim)
             out.writestr(item, data)
+
+
+PYTHON_GLOBAL_SOURCE = HERE / "c" / "python_global.c"
+PYTHON_GLOBAL_LIBRARY = "libhfv_python_global.so"
+
+
+def python_library() -> tuple[str, str] | None:
+    """(soname, folder) of this interpreter's shared library, or None when the interpreter is linked statically
+    (a Python FMU's binary must then not load a second copy of it)."""
+    soname, folder = sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LIBDIR")
+    if not (sysconfig.get_config_var("Py_ENABLE_SHARED") and soname and folder and (Path(folder) / soname).exists()):
+        return None
+    return soname, folder
+
+
+def c_host_ready(binary: bytes) -> tuple[bytes, bytes] | None:
+    """A pythonfmu binary that a plain C host (fmusim, OMSimulator's command line) loads without LD_PRELOAD,
+    and the small library it then needs beside it; None where that cannot be done here (a static interpreter,
+    no patchelf or gcc), and the binary stays as pythonfmu built it.
+
+    pythonfmu's binary calls the interpreter but is not linked against it. The copy gets DT_NEEDED entries
+    for the interpreter's library and for PYTHON_GLOBAL_LIBRARY (controller/c/python_global.c, which puts
+    the interpreter's symbols in the global scope for its extension modules), and a RUNPATH of its own
+    folder and the interpreter's: it runs where this Python is installed. pythonfmu's sources are untouched.
+    """
+    beside = Path(sys.executable).parent / "patchelf"  # pip's patchelf, in a venv that is not activated
+    link, gcc = python_library(), shutil.which("gcc")
+    patchelf = str(beside) if beside.exists() else shutil.which("patchelf")
+    if not (link and patchelf and gcc):
+        return None
+    soname, folder = link
+    with tempfile.TemporaryDirectory(prefix="hfv-c-host-") as tmp:
+        so, shim = Path(tmp) / "fmu.so", Path(tmp) / PYTHON_GLOBAL_LIBRARY
+        so.write_bytes(binary)
+        subprocess.run([gcc, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2", "-shared", "-fPIC",
+                        f'-DPYTHON_LIBRARY="{soname}"', str(PYTHON_GLOBAL_SOURCE), "-o", str(shim), "-ldl"],
+                       check=True, capture_output=True)
+        subprocess.run([patchelf, "--add-needed", PYTHON_GLOBAL_LIBRARY, "--add-needed", soname,
+                        "--set-rpath", f"$ORIGIN:{folder}", str(so)], check=True, capture_output=True)
+        return so.read_bytes(), shim.read_bytes()
 
 
 def _stamped(out: Path, key: str, make) -> Path:
