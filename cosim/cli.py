@@ -20,7 +20,7 @@ from plant_fmu.reference_variables import REFERENCE
 from plant_fmu.trim import PlantError, TrimError, trim
 
 from . import __version__
-from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER
+from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER, default_build_dir
 from .config.scenario import EXAMPLES, PROJECT_SCENARIOS, is_scenario, load_scenario, load_system, scenario_dirs
 from .engine.interrupt import INTERRUPT, Interrupted
 from .engine.master import ConfigError
@@ -508,7 +508,7 @@ def _add_limits(p: argparse.ArgumentParser, timeout: float | None, of: str) -> N
 
 def _add_build_dir(p: argparse.ArgumentParser) -> None:
 
-    p.add_argument("--build-dir", default=os.environ.get("HFV_COSIM_BUILD_DIR", str(DEFAULT_BUILD_DIR)),
+    p.add_argument("--build-dir", default=default_build_dir(),
                    help=f"where the FMUs are built on first use (default {DEFAULT_BUILD_DIR}, "
                         "or the environment's HFV_COSIM_BUILD_DIR)")
 

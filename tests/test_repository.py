@@ -83,11 +83,12 @@ LAYERS = {
     "cosim.jobs": {"plant_fmu", "controller", "cosim.engine", "cosim.reporting", "cosim.config"},
     "cosim.cli": {"plant_fmu", "controller", "cosim.engine", "cosim.reporting", "cosim.config", "cosim.jobs",
                   "cosim"},
-    "cosim": {"plant_fmu", "cosim.cli"},  # the package itself (its version) and `python -m cosim`
+    "cosim.api": {"plant_fmu", "controller", "cosim.engine", "cosim.reporting", "cosim.config", "cosim.jobs"},
+    "cosim": {"plant_fmu", "cosim.cli", "cosim.api"},  # the package itself (its version, its API) and `python -m cosim`
 }
 # Imported inside a function, on use, because they are heavy or optional (each such line says why).
 LOCAL_IMPORTS_ALLOWED = ("matplotlib", "dask", "distributed", "libcosimpy", "fmpy.ssp.simulation", "numpy",
-                         "pythonfmu.builder", "_ctypes")
+                         "pythonfmu.builder", "_ctypes", "cosim.api")
 
 
 def _layer(module: str) -> str | None:
@@ -98,7 +99,8 @@ def _imports(path: Path):
     """(imported module, line, inside a function) of every import of a module file."""
     import ast
 
-    module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    module = ".".join(parts[:-1] if path.name == "__init__.py" else parts)  # a package is named without __init__
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     tree = ast.parse(path.read_text())
     local = {id(n) for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
@@ -137,8 +139,12 @@ def test_function_local_imports_are_only_the_heavy_optional_ones_and_say_so():
     wrong = []
     for path in _modules():
         lines = path.read_text().splitlines()
+        statements: dict[tuple[str, int], list[str]] = {}  # `from . import api` names both cosim and cosim.api
         for module, name, line, local in _imports(path):
-            if local and not (name.startswith(LOCAL_IMPORTS_ALLOWED) and "#" in lines[line - 1]
-                              or name.startswith(("matplotlib.pyplot",))):
+            if local:
+                statements.setdefault((module, line), []).append(name)
+        for (module, line), names in statements.items():
+            if not any(name.startswith(LOCAL_IMPORTS_ALLOWED) and "#" in lines[line - 1]
+                       or name.startswith(("matplotlib.pyplot",)) for name in names):
                 wrong.append(f"{module}:{line}: {lines[line - 1].strip()}")
     assert not wrong, "\n".join(sorted(set(wrong)))

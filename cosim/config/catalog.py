@@ -6,6 +6,7 @@ sources change); anything else is given as a path to an .fmu file.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from controller.build import build_lqr, build_nbc, build_reference, build_sacd
@@ -29,6 +30,12 @@ CONTROLLER_PARAMETERS = {"sacd": {"variant": "paper"}, "sacd-improved": {"varian
 
 
 PLANTS = {"fmi2": 2, "fmi3": 3}  # what --plant and builtin:plant-fmi3 choose between
+BUILD_DIR_VARIABLE = "HFV_COSIM_BUILD_DIR"
+
+
+def default_build_dir() -> str:
+    """Where the FMUs are built on first use unless told: $HFV_COSIM_BUILD_DIR, else ./build/fmus."""
+    return os.environ.get(BUILD_DIR_VARIABLE) or str(DEFAULT_BUILD_DIR)
 
 
 def plant(build_dir: Path | str = DEFAULT_BUILD_DIR, choice: str = "fmi2") -> Path:

@@ -126,7 +126,8 @@ def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: fl
     return entries
 
 
-def _row(entry: Entry, trackings, commands) -> dict:
+def comparison_row(entry: Entry, trackings, commands) -> dict:
+    """One controller's row of comparison.csv: its status, reason and metrics."""
     m = entry.metrics
     row = {"controller": entry.label, "status": entry.status, "reason": m.get("reason", "")}
     for key in COLUMNS[3:]:
@@ -146,7 +147,7 @@ def _fmt(v) -> str:
 def write_comparison(sc, entries: list[Entry], out_dir: Path) -> list[Path]:
     """comparison.csv, comparison.md and the overlay figures of the runs that left results."""
     trackings, commands = sc.system.tracking, sc.system.commands
-    rows = [_row(e, trackings, commands) for e in entries]
+    rows = [comparison_row(e, trackings, commands) for e in entries]
     keys = list(rows[0]) if rows else []
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=keys)
