@@ -46,6 +46,7 @@ class ControllerBuildError(RuntimeError):
 def laws_digest() -> str:
     """Hash of the law modules and FMU scripts: names the bundled package and stamps builds."""
     h = hashlib.sha256(__version__.encode())  # the version is in every FMU's generationTool
+    h.update(repr(python_library()).encode())  # the interpreter its binary is linked to (c_host_ready)
     for path in [*(HERE / m for m in LAW_MODULES), *sorted(FMU_SCRIPTS.glob("*.py")), Path(__file__),
                  HERE / "c" / "python_global.c"]:
         h.update(path.name.encode())
@@ -166,21 +167,33 @@ def c_host_ready(binary: bytes) -> tuple[bytes, bytes] | None:
     the interpreter's symbols in the global scope for its extension modules), and a RUNPATH of its own
     folder and the interpreter's: it runs where this Python is installed. pythonfmu's sources are untouched.
     """
-    beside = Path(sys.executable).parent / "patchelf"  # pip's patchelf, in a venv that is not activated
-    link, gcc = python_library(), shutil.which("gcc")
-    patchelf = str(beside) if beside.exists() else shutil.which("patchelf")
+    link, gcc, patchelf = python_library(), shutil.which("gcc"), patchelf_program()
     if not (link and patchelf and gcc):
         return None
     soname, folder = link
     with tempfile.TemporaryDirectory(prefix="hfv-c-host-") as tmp:
         so, shim = Path(tmp) / "fmu.so", Path(tmp) / PYTHON_GLOBAL_LIBRARY
         so.write_bytes(binary)
-        subprocess.run([gcc, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2", "-shared", "-fPIC",
-                        f'-DPYTHON_LIBRARY="{soname}"', str(PYTHON_GLOBAL_SOURCE), "-o", str(shim), "-ldl"],
-                       check=True, capture_output=True)
-        subprocess.run([patchelf, "--add-needed", PYTHON_GLOBAL_LIBRARY, "--add-needed", soname,
-                        "--set-rpath", f"$ORIGIN:{folder}", str(so)], check=True, capture_output=True)
+        try:
+            subprocess.run([gcc, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2", "-shared", "-fPIC",
+                            f'-DPYTHON_LIBRARY="{soname}"', str(PYTHON_GLOBAL_SOURCE), "-o", str(shim), "-ldl"],
+                           check=True, capture_output=True)
+            subprocess.run([patchelf, "--add-needed", PYTHON_GLOBAL_LIBRARY, "--add-needed", soname,
+                            "--set-rpath", f"$ORIGIN:{folder}", str(so)], check=True, capture_output=True)
+        except (OSError, subprocess.CalledProcessError) as exc:  # the FMU is then pythonfmu's, as it comes
+            print(f"controller build: the binary stays as pythonfmu made it ({exc})", file=sys.stderr)
+            return None
         return so.read_bytes(), shim.read_bytes()
+
+
+def patchelf_program() -> str | None:
+    """pip's patchelf: in this environment's scripts (a venv need not be activated, or --user), else on PATH."""
+    for folder in (sysconfig.get_path("scripts"), sysconfig.get_path("scripts", f"{os.name}_user"),
+                   str(Path(sys.executable).parent)):
+        candidate = Path(folder or "") / "patchelf"
+        if folder and candidate.is_file() and os.access(candidate, os.X_OK):
+            return str(candidate)
+    return shutil.which("patchelf")
 
 
 def _stamped(out: Path, key: str, make) -> Path:

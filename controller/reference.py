@@ -82,6 +82,9 @@ class Prefilter:
         while t < end:
             nxt = min([ts for ts, _ in self.steps if t < ts < end] or [end])
             length = nxt - t if nxt < end else dt - done
+            if not length > 0:  # a step a rounding away from the end: nothing left to advance (as instance.c)
+                t = nxt
+                continue
             cmd = self.command(t)
             a00, a01, b0, a10, a11, b1 = self._zoh(length)
             self.x, self.dx = a00 * self.x + a01 * self.dx + b0 * cmd, a10 * self.x + a11 * self.dx + b1 * cmd

@@ -55,10 +55,12 @@ def parse_start_values(text: str) -> dict[str, object]:
             value = words[0] if words else ""
         try:
             if kind == "f64":
-                if len(value) != 16:
+                if not re.fullmatch(r"[0-9A-Fa-f]{16}", value):
                     raise ValueError(value)
                 values[name] = struct.unpack("<d", struct.pack("<Q", int(value, 16)))[0]
             elif kind == "i32":
+                if not re.fullmatch(r"[-+]?[0-9]+", value) or not -2**31 <= int(value) < 2**31:
+                    raise ValueError(value)
                 values[name] = int(value)
             elif kind == "bool":
                 values[name] = {"true": True, "false": False}[value]

@@ -13,8 +13,13 @@ a 'time' field and one field per recorded variable ('plant.V', ...), FMPy's conv
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
 import tempfile
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -119,17 +124,78 @@ def simulate(scenario: str = "nominal", controller: str | None = None, stop_time
         raise InputError(f"scheme: must be gauss-seidel or jacobi, got {scheme!r}")
     if out_dir is not None and not str(out_dir).strip():
         raise InputError("out_dir is empty: give the folder to write to, or None")
+    if figures and out_dir is None:
+        raise InputError("figures: they are files: give out_dir too")
     overrides = _overrides(parameters)
     limits = Limits(timeout, max_memory_mb)
     build_dir = build_dir or catalog.default_build_dir()
     with tempfile.TemporaryDirectory(prefix="hfv-cosim-api-") as tmp:
         folder = Path(out_dir) if out_dir is not None else Path(tmp)
+        if threading.active_count() > 1:
+            # A process with threads (a Jupyter kernel, a GUI) is not forked: a lock another thread holds would
+            # stay held in the child, and a kernel's output streams need their threads. The run is then
+            # `hfv-cosim run` in a fresh interpreter, its files read back.
+            return _simulate_in_a_new_interpreter(scenario, controller, stop_time, step, scheme, overrides, plant,
+                                                  record_every, folder, figures, timeout, max_memory_mb, build_dir,
+                                                  keep=out_dir is not None)
         out = run_scenario(scenario, folder, controller=controller, step=step, scheme=scheme, stop_time=stop_time,
-                           build_dir=build_dir, figures=figures and out_dir is not None, record_every=record_every,
-                           overrides=overrides, overrides_source="parameters", plant=plant, limits=limits)
+                           build_dir=build_dir, figures=figures, record_every=record_every, overrides=overrides,
+                           overrides_source="parameters", plant=plant, limits=limits)
         result = _recorded(folder / "result.csv", out.result)
     return Simulation(result, out.metrics, out.result.status, out.result.reason,
                       list(out.files) if out_dir is not None else [])
+
+
+def _set_option(fmu: str, var: str, value) -> str:
+    """A --set option that the command line reads back as this value."""
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, (int, float)):
+        text = repr(value)
+    else:
+        text = str(value)
+        for kind in (int, float):
+            try:
+                kind(text)
+            except ValueError:
+                continue
+            raise InputError(f"parameters {fmu}.{var}: the string {text!r} reads as a number on the command line")
+        if text.lower() in ("true", "false"):
+            raise InputError(f"parameters {fmu}.{var}: the string {text!r} reads as a Boolean on the command line")
+    return f"{fmu}.{var}={text}"
+
+
+def _simulate_in_a_new_interpreter(scenario, controller, stop_time, step, scheme, overrides, plant, record_every,
+                                   folder: Path, figures, timeout, max_memory_mb, build_dir, keep: bool) -> Simulation:
+    argv = [sys.executable, "-m", "cosim.cli", "run", "--scenario", str(scenario), "--out", str(folder),
+            "--build-dir", str(build_dir), "--max-memory", repr(float(max_memory_mb))]
+    for flag, value in (("--controller", controller), ("--stop-time", stop_time), ("--step", step),
+                        ("--scheme", scheme), ("--record-every", record_every), ("--plant", plant),
+                        ("--timeout", timeout)):
+        if value is not None:
+            argv += [flag, str(value)]
+    for fmu, values in overrides.items():
+        for var, value in values.items():
+            argv += ["--set", _set_option(fmu, var, value)]
+    if not figures:
+        argv.append("--no-figures")
+    proc = subprocess.run(argv, capture_output=True, text=True, env=dict(os.environ, HFV_COSIM_BUILD_DIR=str(build_dir)))
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("hfv-cosim: ")]
+    if proc.returncode == 2:
+        message = lines[-1].removeprefix("hfv-cosim: error: ") if lines else proc.stderr.strip()
+        raise ConfigError(message.replace("--set", "parameters"))
+    metrics_file = folder / "metrics.json"
+    if proc.returncode not in (0, 1) or not metrics_file.exists():
+        raise RuntimeError(lines[-1] if lines else f"hfv-cosim run ended with exit code {proc.returncode}")
+    metrics = json.loads(metrics_file.read_text())
+    csv = folder / "result.csv"
+    blocks = list(read_csv_blocks(csv)) if csv.exists() else []
+    if blocks:
+        result = _structured(blocks[0][0], np.concatenate([b[1] for b in blocks]), np.vstack([b[2] for b in blocks]))
+    else:
+        result = _structured([], np.zeros(0), np.zeros((0, 0)))
+    files = sorted(p for p in folder.iterdir() if p.is_file()) if keep else []
+    return Simulation(result, metrics, metrics.get("status", "error"), metrics.get("reason", ""), files)
 
 
 def compare(scenario: str = "nominal", controllers: list[str] = ("sacd", "nbc", "lqr"), out_dir: Path | str | None = None,
@@ -142,6 +208,8 @@ def compare(scenario: str = "nominal", controllers: list[str] = ("sacd", "nbc", 
         _positive(name, value)
     _positive("jobs", jobs, integer=True, low=1, strict=False)
     _positive("max_memory_mb", max_memory_mb, low=64, strict=False)
+    if scheme is not None and scheme not in ("gauss-seidel", "jacobi"):
+        raise InputError(f"scheme: must be gauss-seidel or jacobi, got {scheme!r}")
     if isinstance(controllers, str):
         controllers = [c.strip() for c in controllers.split(",") if c.strip()]
     build_dir = build_dir or catalog.default_build_dir()
@@ -164,6 +232,14 @@ def margins(controller: str = "lqr", scenario: str = "small-step", channels: tup
     _positive("timeout", timeout)
     _positive("workers", workers, integer=True, low=1, strict=False)
     _positive("max_memory_mb", max_memory_mb, low=64, strict=False)
+    known = {"tol_db", "tol_ms", "max_gain_db", "max_delay_ms", "step", "scheme", "linear", "overrides", "criterion"}
+    unknown = sorted(set(search) - known)
+    if unknown:
+        raise InputError(f"margins: no argument {unknown[0]!r} (the search takes {', '.join(sorted(known))})")
+    for name in ("tol_db", "tol_ms", "max_gain_db", "max_delay_ms", "step"):
+        _positive(name, search.get(name))
+    if search.get("scheme") not in (None, "gauss-seidel", "jacobi"):
+        raise InputError(f"scheme: must be gauss-seidel or jacobi, got {search['scheme']!r}")
     build_dir = build_dir or catalog.default_build_dir()
     with tempfile.TemporaryDirectory(prefix="hfv-cosim-api-") as tmp:
         folder = Path(out_dir) if out_dir is not None else Path(tmp)

@@ -269,8 +269,9 @@ def build_description(model_identifier: str, sources: Sequence[str]) -> str:
 
 
 def guid_for(model: ModelSpec) -> str:
-    """A GUID that is a hash of the interface, so that identical builds are identical."""
-    h = hashlib.sha256(model_description(model).encode()).hexdigest()
+    """A GUID that is a hash of the interface, both standards' descriptions (an FMI 3.0 description whose value
+    references differ is another interface), so that identical builds are identical."""
+    h = hashlib.sha256((model_description(model) + model_description_fmi3(model, "{GUID}")).encode()).hexdigest()
     return "{" + f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}" + "}"
 
 

@@ -91,3 +91,25 @@ def test_compare_gives_the_table_rows(cli_env):
     rows = cosim.compare(scenario="small-step", controllers="lqr,sacd", stop_time=2, jobs=2)
     assert [r["controller"] for r in rows] == ["lqr", "sacd"] and all(r["status"] == "ok" for r in rows)
     assert all(np.isfinite(r["iae_V"]) for r in rows)
+
+
+def test_in_a_process_with_threads_simulate_runs_in_a_fresh_interpreter_with_the_same_result(cli_env):
+    """A notebook kernel has threads: no fork there; the run is the command line's, its files read back."""
+    import threading
+
+    forked = cosim.simulate(scenario="small-step", controller="lqr", stop_time=1, record_every=1)
+    stop = threading.Event()
+    waiting = threading.Thread(target=stop.wait, daemon=True)
+    waiting.start()
+    try:
+        assert threading.active_count() > 1
+        fresh = cosim.simulate(scenario="small-step", controller="lqr", stop_time=1, record_every=1)
+        with pytest.raises(cosim.InputError.__mro__[1]) as caught:  # ConfigError, the command line's message
+            cosim.simulate(scenario="small-step", controller="lqr", parameters={"plant.no_such": 1.0})
+    finally:
+        stop.set()
+        waiting.join()
+    assert fresh.status == "ok" and fresh.names == forked.names
+    assert all(np.array_equal(fresh[n], forked[n]) for n in forked.names)
+    assert fresh.metrics["V_err_max"] == forked.metrics["V_err_max"]
+    assert "parameters: parameters of 'plant': FMU 'plant' (HfvPlant.fmu) has no variable 'no_such'" in str(caught.value)

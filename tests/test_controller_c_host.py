@@ -15,7 +15,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from controller.build import PYTHON_GLOBAL_LIBRARY, python_library
+from controller.build import PYTHON_GLOBAL_LIBRARY, patchelf_program, python_library
 from plant_fmu.build import fmi_headers_dir
 
 from .conftest import ROOT
@@ -81,7 +81,7 @@ def test_without_the_builders_addition_a_c_host_cannot_load_it(build_dir, host, 
     md = read_model_description(str(fmu))
     unzipped = Path(extract(str(fmu), str(tmp_path / "u")))
     so = unzipped / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-    subprocess.run(["patchelf", "--remove-needed", PYTHON_GLOBAL_LIBRARY, "--remove-needed",
+    subprocess.run([patchelf_program(), "--remove-needed", PYTHON_GLOBAL_LIBRARY, "--remove-needed",
                     python_library()[0], str(so)], check=True)
     env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD",)}
     proc = subprocess.run([str(host), str(so), md.guid, (unzipped / "resources").as_uri(), "1", "0.001"],

@@ -66,7 +66,8 @@ def test_libcosim_runs_the_exported_ssp_and_matches_our_jacobi_run(exported):
     mine = np.column_stack([ours.series(n)[1:] for n in COMPARED])
     scale = np.maximum(np.abs(mine).max(axis=0), 1e-12)
     worst = (np.abs(theirs - mine) / scale).max(axis=0)
-    # Measured: at most 1.2e-11 (theta, Phi); libcosim and our Jacobi make the same calls in the same order.
+    # Measured: 3.1e-10 on Q (whose scale is 1e-4 rad/s), 4e-11 on the others; libcosim and our Jacobi make the
+    # same calls in the same order, libcosim counts time in integer nanoseconds.
     assert worst.max() < 1e-9, dict(zip(COMPARED, worst))
 
 

@@ -143,3 +143,33 @@ def test_a_serialized_state_with_a_corrupt_command_history_is_refused(make_insta
 def test_a_negative_delay_is_refused_at_initialization(make_instance):
     with pytest.raises(FMICallException):
         make_instance("cs", delay_delta_e=-1e-3)
+
+
+def test_a_long_step_with_two_delay_events_near_its_end_ends(plant_fmu, tmp_path):
+    """A step longer than the time reached, cut by two delay events of which one lies a few ulps before the
+    step's end: the segment left after it has nothing to integrate, and the step ends (it once looped
+    forever). In a child process, with a time limit, since a hang is the failure."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "long_step.py"
+    script.write_text(f"""
+from fmpy import simulate_fmu, extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+md = read_model_description({str(plant_fmu)!r})
+vr = {{v.name: v.valueReference for v in md.modelVariables}}
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract({str(plant_fmu)!r}), modelIdentifier="HfvPlant", instanceName="p")
+s.instantiate()
+s.setupExperiment(startTime=0.0)
+s.setReal([vr["delay_Phi"], vr["delay_delta_e"]], [0.09999999999999999, 0.007])
+s.enterInitializationMode()
+s.exitInitializationMode()
+phi, de = s.getReal([vr["Phi"], vr["delta_e"]])
+s.setReal([vr["Phi"], vr["delta_e"]], [phi + 1e-4, de + 1e-5])
+s.doStep(0.0, 0.001)
+s.setReal([vr["Phi"], vr["delta_e"]], [phi + 2e-4, de + 2e-5])
+s.doStep(0.001, 0.1)
+print("ended", s.getReal([vr["time"] if "time" in vr else vr["V"]])[0])
+""")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.startswith("ended"), proc.stderr

@@ -101,12 +101,13 @@ def test_the_start_values_file_gives_back_every_value_to_the_bit(values):
             assert parsed[name] == value and type(parsed[name]) is type(value)
 
 
-def _instantiate(fmu: Path, names: list[str]) -> tuple[list[float] | None, str]:
-    """Instantiate an FMU (FMI 2 or 3) and read these variables, or None and the logged message if it refuses."""
+def _instantiate(fmu: Path, names: list[str], where: Path | None = None) -> tuple[list[float] | None, str]:
+    """Instantiate an FMU (FMI 2 or 3), unpacked where told, and read these variables, or None and the logged
+    message if it refuses."""
     md = read_model_description(str(fmu))
     v3 = md.fmiVersion == "3.0"
     log = LogCapture()
-    s = (FMU3Slave if v3 else FMU2Slave)(guid=md.guid, unzipDirectory=extract(str(fmu)),
+    s = (FMU3Slave if v3 else FMU2Slave)(guid=md.guid, unzipDirectory=extract(str(fmu), where),
                                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName="x")
     try:
         s.instantiate(logMessage=log.fmi3_callback) if v3 else s.instantiate(callbacks=log.callbacks)
@@ -134,6 +135,9 @@ def test_a_native_fmu_takes_its_bound_start_values_at_instantiation(build_dir, t
     values, _ = _instantiate(copy, ["V_step1_time", "V_init", "V_ref"])
     assert values == [odd, 7650.0, 7650.0]  # and what follows from them: the reference starts at V_init
     assert _instantiate(build_dir / name, ["V_init"])[0] == [7700.0]  # the original keeps its own
+    # A folder whose name holds what would be a URI escape: FMI 3 passes a path, FMI 2 a URI that escapes it.
+    odd_folder = tmp_path / "100%41 x é"
+    assert _instantiate(copy, ["V_init"], odd_folder)[0] == [7650.0]
 
 
 @pytest.mark.parametrize("text, message", [
@@ -142,6 +146,9 @@ def test_a_native_fmu_takes_its_bound_start_values_at_instantiation(build_dir, t
     ("nothing i32 3\n", "nothing is not a parameter of this FMU"),
     ("V_init\n", "line 1: expected NAME KIND VALUE"),
     ("# fine\nV_init f64 7ff0000000000000\n", "line 2: f64 7ff0000000000000 is not a value of V_init"),
+    ("V_init f64 0x3ff00000000000\n", "f64 0x3ff00000000000 is not a value of V_init"),
+    ("V_init i32 7700\n", "i32 7700 is not a value of V_init"),
+    ("V_init f64 " + "4" * 2000 + "\n", "line 1: longer than"),
 ])
 def test_a_wrong_start_values_file_is_refused_at_instantiation_with_a_message(build_dir, tmp_path, text, message):
     copy = tmp_path / "HfvReferenceNative.fmu"
@@ -167,3 +174,25 @@ def test_a_python_fmu_takes_its_bound_start_values_at_instantiation(build_dir, t
     with master.session(0.0, 1.0) as _:
         f = master.fmus["c"]
         assert f.get_reals([f.vars["kh1"].valueReference]) == [2.75]
+
+
+def test_an_integer_out_of_range_is_refused_by_the_plant(build_dir, tmp_path):
+    copy = tmp_path / "HfvPlant.fmu"
+    with zipfile.ZipFile(build_dir / "HfvPlant.fmu") as src, zipfile.ZipFile(copy, "w") as dst:
+        for item in src.infolist():
+            dst.writestr(item, src.read(item))
+        dst.writestr(f"resources/{START_VALUES_FILE}", "noise_seed i32 2147483648\n")
+    values, logged = _instantiate(copy, ["V"])
+    assert values is None and "i32 2147483648 is not a value of noise_seed" in logged
+
+
+def test_an_input_the_system_sets_stays_out_of_the_bound_copy(build_dir, tmp_path):
+    """A system may give an input a start value; only parameters go into the file (an FMU refuses others)."""
+    sc, master = prepare("small-step", controller="lqr", build_dir=build_dir,
+                         overrides={"plant": {"Phi": 0.27, "m": 9400.0}})
+    ssp = export_ssp(master, tmp_path / "x.ssp", sc.name, 0.0, 1.0, sc.step)
+    with zipfile.ZipFile(ssp) as z, zipfile.ZipFile(io.BytesIO(z.read("resources/HfvPlant.fmu"))) as fmu:
+        bound = parse_start_values(fmu.read(f"resources/{START_VALUES_FILE}").decode())
+        (tmp_path / "plant.fmu").write_bytes(z.read("resources/HfvPlant.fmu"))
+    assert bound == {"m": 9400.0}
+    assert _instantiate(tmp_path / "plant.fmu", ["m"])[0] == [9400.0]

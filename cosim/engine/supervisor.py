@@ -11,7 +11,8 @@ says how and where, in one line, and the caller keeps everything that was writte
   not deliver its result did not succeed);
 - the kernel's OOM killer (a SIGKILL nobody here sent, with the kernel's OOM counters
   moved): `out of memory`;
-- resident memory above `Limits.max_memory_mb`: stopped, `out of memory`;
+- memory of its own above `Limits.max_memory_mb` (resident, less the pages it still shares with
+  the process it was forked from): stopped, `out of memory`;
 - wall time above `Limits.timeout`: asked to stop at its next communication point,
   stopped outright if it does not within `GRACE_SECONDS`, `timeout`.
 
@@ -313,6 +314,7 @@ class Supervised:
         t0 = time.monotonic()
         deadline = t0 + self.limits.timeout if self.limits.timeout else math.inf
         limit_kb = self.limits.max_memory_mb * 1024 if self.limits.max_memory_mb else math.inf
+        check_kb = limit_kb  # the resident memory at which what the child has of its own is read again
         peak_kb = last_kb = 0.0
         growth: dict[int, float] = {}  # resident kB gained between two polls, by the call in progress at the second
         stopping: Ending | None = None  # set when a limit was hit
@@ -347,9 +349,16 @@ class Supervised:
                     self._forward()
                     continue
                 now = time.monotonic()
-                if stopping is None and rss > limit_kb:
-                    stopping = Ending("out of memory", f"{self.what} used {rss / 1024:.0f} MB, more than its limit "
-                                      f"of {self.limits.max_memory_mb:g} MB{self._grew(growth)}", self.beacon.read())
+                own = 0.0
+                if stopping is None and rss > check_kb:
+                    # Resident memory counts the pages the child still shares with this process since the fork;
+                    # what it has of its own decides. Read again once the resident memory grows by the room left.
+                    own = _private_kb(self.pid)
+                    check_kb = rss + (limit_kb - own)
+                if stopping is None and own > limit_kb:
+                    stopping = Ending("out of memory", f"{self.what} used {own / 1024:.0f} MB of its own, more than "
+                                      f"its limit of {self.limits.max_memory_mb:g} MB{self._grew(growth)}",
+                                      self.beacon.read())
                     stopping.python_frame = innermost_frame(self._dump(wait=0.05))  # memory grows meanwhile
                     self.kill()
                 elif stopping is None and now > deadline:
@@ -533,6 +542,16 @@ def _resident_kb(pid: int) -> float:
             return int(f.read().split()[1]) * (os.sysconf("SC_PAGE_SIZE") / 1024)
     except (OSError, ValueError, IndexError):
         return 0.0
+
+
+def _private_kb(pid: int) -> float:
+    """The child's resident memory of its own (kB): its private pages, not those it still shares with the
+    process it was forked from (/proc/PID/smaps_rollup; the resident size where that is missing)."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            return float(sum(int(line.split()[1]) for line in f if line.startswith(("Private_Clean:", "Private_Dirty:"))))
+    except (OSError, ValueError, IndexError):
+        return _resident_kb(pid)
 
 
 def _oom_kills() -> int:

@@ -64,6 +64,9 @@ def system_structure(master: Master, name: str, start_time: float, stop_time: fl
                 used[sv] = "output"
             if dc == comp.name:
                 used[dv] = "input"
+        for pname in comp.parameters:  # a reader that maps bound values through connectors finds them
+            if f.vars[pname].causality == "parameter":
+                used.setdefault(pname, "parameter")
         lines.append(f'      <ssd:Component name={quoteattr(comp.name)} source={quoteattr(resources[comp.name])} '
                      'type="application/x-fmu-sharedlibrary">')
         if used:
@@ -164,8 +167,11 @@ def export_ssp(master: Master, out: Path | str, name: str, start_time: float, st
         if arc in files:
             arc = f"resources/{comp.name}_{Path(comp.fmu).name}"
         f = master.fmus[comp.name]
-        if comp.parameters and (f.md.generationTool or "").startswith(OURS):
-            values = {k: (type_of(f.vars[k]), v) for k, v in comp.parameters.items()}
+        # Parameters only: a system may also give an input its start value (the bindings and the master's
+        # initialization carry that), and an FMU refuses a start-values file that names no parameter.
+        values = {k: (type_of(f.vars[k]), v) for k, v in comp.parameters.items()
+                  if f.vars[k].causality == "parameter"}
+        if values and (f.md.generationTool or "").startswith(OURS):
             files[arc] = bound_copy(Path(comp.fmu), values)
             bound.append(comp.name)
         else:

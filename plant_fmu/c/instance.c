@@ -1,4 +1,5 @@
 #include <ctype.h>
+#include <errno.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -7,6 +8,12 @@
 
 #include "instance.h"
 #include "solver.h"
+
+#ifdef _WIN32 /* for _wfopen of a UTF-8 path */
+#define WIN32_LEAN_AND_MEAN
+#include <windows.h>
+#undef interface /* objbase.h's macro: a word this file uses */
+#endif
 
 /* A saved state's first word: a hash of the model's GUID, so that one model's state is never another's. */
 static uint32_t state_magic(void)
@@ -87,24 +94,37 @@ int inst_init(Instance *inst, Interface interface, const char *name, LogFunction
     return 0;
 }
 
-/* The folder a resource location names: a path as it is, a file: URI without its scheme and host, with
- * its %XX escapes decoded (and without the slash before a Windows drive letter). 0 if it does not fit. */
+/* The folder a resource location names: a path as it is; a file: URI without its scheme, with its %XX
+ * escapes decoded, its host (other than localhost) kept as a UNC prefix, and no slash before a Windows
+ * drive letter. 0 if it does not fit in `size`. */
 static int resource_folder(const char *location, char *out, size_t size)
 {
     const char *p = location;
     size_t n = 0;
-    if (strncmp(p, "file:", 5) == 0) {
+    int uri = strncmp(p, "file:", 5) == 0;
+    if (uri) {
         p += 5;
-        if (strncmp(p, "//", 2) == 0) { /* file://host/path: the host is this machine */
-            p += 2;
-            while (*p && *p != '/') p++;
+        if (strncmp(p, "//", 2) == 0) { /* file://host/path */
+            const char *host = p + 2, *end = strchr(host, '/');
+            size_t len = end ? (size_t)(end - host) : strlen(host);
+            if (len > 0 && !(len == 9 && strncmp(host, "localhost", 9) == 0)) {
+                if (len + 3 > size) return 0;
+                out[n++] = '/';
+                out[n++] = '/';
+                memcpy(out + n, host, len);
+                n += len;
+            }
+            p = host + len;
         }
-        if (p[0] == '/' && isalpha((unsigned char)p[1]) && p[2] == ':') p++; /* file:///C:/dir */
+        if (n == 0 && p[0] == '/' && isalpha((unsigned char)p[1]) && p[2] == ':') p++; /* file:///C:/dir */
     }
     for (; *p; p++) {
         int c = (unsigned char)*p;
-        if (c == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
-            char hex[3] = {p[1], p[2], 0};
+        if (uri && c == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
+            char hex[3];
+            hex[0] = p[1];
+            hex[1] = p[2];
+            hex[2] = 0;
             c = (int)strtol(hex, NULL, 16);
             p += 2;
         }
@@ -116,16 +136,65 @@ static int resource_folder(const char *location, char *out, size_t size)
     return 1;
 }
 
+/* The next word of a line: skips blanks, ends the word with a 0; NULL at the end of the line. */
+static char *next_word(char **cursor)
+{
+    char *p = *cursor, *word;
+    while (*p == ' ' || *p == '\t' || *p == '\r' || *p == '\n') p++;
+    if (!*p) return NULL;
+    word = p;
+    while (*p && *p != ' ' && *p != '\t' && *p != '\r' && *p != '\n') p++;
+    if (*p) *p++ = 0;
+    *cursor = p;
+    return word;
+}
+
+/* A double from exactly 16 hexadecimal digits of its bits. */
+static int parse_bits(const char *text, double *x)
+{
+    uint64_t bits = 0;
+    int i;
+    for (i = 0; i < 16; i++) {
+        int c = (unsigned char)text[i];
+        if (!isxdigit(c)) return 0;
+        bits = (bits << 4) | (uint64_t)(isdigit(c) ? c - '0' : tolower(c) - 'a' + 10);
+    }
+    if (text[16]) return 0;
+    memcpy(x, &bits, sizeof *x);
+    return isfinite(*x);
+}
+
+/* A 32-bit integer in decimal, nothing else. */
+static int parse_i32(const char *text, double *x)
+{
+    const char *p = text;
+    double v = 0;
+    int negative = *p == '-';
+    if (*p == '-' || *p == '+') p++;
+    if (!*p) return 0;
+    for (; *p; p++) {
+        if (!isdigit((unsigned char)*p)) return 0;
+        v = v * 10 + (*p - '0');
+        if (v > 2147483648.0) return 0;
+    }
+    v = negative ? -v : v;
+    if (v > 2147483647.0) return 0;
+    *x = v;
+    return 1;
+}
+
 static int start_value_line(Instance *inst, char *line, int number)
 {
-    char *name, *kind, *value, *end, *hash = strchr(line, '#');
+    char *cursor = line, *name, *kind, *value, *hash = strchr(line, '#');
     size_t i;
+    double x = 0;
+    int ok = 0;
     if (hash) *hash = 0;
-    name = strtok(line, " \t\r\n");
+    name = next_word(&cursor);
     if (!name) return 0; /* blank or a comment */
-    kind = strtok(NULL, " \t\r\n");
-    value = strtok(NULL, " \t\r\n");
-    if (!kind || !value) {
+    kind = next_word(&cursor);
+    value = kind ? next_word(&cursor) : NULL;
+    if (!value) {
         inst_log(inst, STATUS_ERROR, "%s line %d: expected NAME KIND VALUE", START_VALUES_FILE, number);
         return 1;
     }
@@ -136,40 +205,60 @@ static int start_value_line(Instance *inst, char *line, int number)
                  name);
         return 1;
     }
-    if (strcmp(kind, "f64") == 0 && model_variables[i].type == TYPE_REAL && strlen(value) == 16) {
-        unsigned long long bits = strtoull(value, &end, 16);
-        double x;
-        memcpy(&x, &bits, sizeof x);
-        if (*end == 0 && isfinite(x)) {
-            inst->start[i] = x;
-            return 0;
-        }
-    } else if (strcmp(kind, "i32") == 0 && model_variables[i].type == TYPE_INTEGER) {
-        long k = strtol(value, &end, 10);
-        if (*end == 0 && k >= -2147483647L - 1 && k <= 2147483647L) {
-            inst->start[i] = (double)k;
-            return 0;
-        }
+    if (strcmp(kind, "f64") == 0 && model_variables[i].type == TYPE_REAL) ok = parse_bits(value, &x);
+    else if (strcmp(kind, "i32") == 0 && model_variables[i].type == TYPE_INTEGER) ok = parse_i32(value, &x);
+    if (!ok) {
+        inst_log(inst, STATUS_ERROR, "%s line %d: %s %s is not a value of %s", START_VALUES_FILE, number, kind,
+                 value, name);
+        return 1;
     }
-    inst_log(inst, STATUS_ERROR, "%s line %d: %s %s is not a value of %s", START_VALUES_FILE, number, kind, value,
-             name);
-    return 1;
+    inst->start[i] = x;
+    return 0;
+}
+
+static FILE *open_utf8(const char *path)
+{
+#ifdef _WIN32
+    wchar_t wide[1024];
+    if (!MultiByteToWideChar(CP_UTF8, MB_ERR_INVALID_CHARS, path, -1, wide, 1024)) return NULL;
+    return _wfopen(wide, L"r");
+#else
+    return fopen(path, "r");
+#endif
 }
 
 int inst_read_start_values(Instance *inst, const char *resources)
 {
-    char path[1024], line[512];
+    char path[1024], line[1024];
     FILE *f;
     int number = 0, bad = 0;
     size_t n;
     if (!resources || !*resources) return 0;
-    if (!resource_folder(resources, path, sizeof path - sizeof START_VALUES_FILE - 1)) return 0;
+    if (!resource_folder(resources, path, sizeof path - sizeof START_VALUES_FILE - 1)) {
+        inst_log(inst, STATUS_ERROR, "the resource folder's name is too long to read %s", START_VALUES_FILE);
+        return 1;
+    }
     n = strlen(path);
     path[n] = '/';
     memcpy(path + n + 1, START_VALUES_FILE, sizeof START_VALUES_FILE);
-    f = fopen(path, "r");
-    if (!f) return 0; /* none bound: the table's start values */
-    while (!bad && fgets(line, sizeof line, f)) bad = start_value_line(inst, line, ++number);
+    errno = 0;
+    f = open_utf8(path);
+    if (!f) {
+        if (errno == ENOENT || errno == ENOTDIR) return 0; /* none bound: the table's start values */
+        inst_log(inst, STATUS_ERROR, "%s: cannot be read (%s)", path, strerror(errno));
+        return 1;
+    }
+    while (!bad && fgets(line, sizeof line, f)) {
+        size_t len = strlen(line);
+        ++number;
+        if (len == sizeof line - 1 && line[len - 1] != '\n' && !feof(f)) {
+            inst_log(inst, STATUS_ERROR, "%s line %d: longer than %d characters", START_VALUES_FILE, number,
+                     (int)sizeof line - 2);
+            bad = 1;
+        } else {
+            bad = start_value_line(inst, line, number);
+        }
+    }
     fclose(f);
     if (!bad) inst_set_defaults(inst);
     return bad;
@@ -500,7 +589,6 @@ static Status discard(Instance *inst, double t)
     return STATUS_DISCARD;
 }
 
-/* Integrate the states from t to t_end in solver steps of at most h; the time reached, or -1 with a discard. */
 /* Integrate `duration` from *t in sub-steps of at most h; *t ends at t_end. The sub-steps are cut from the
  * duration, not from the end time, so that a step integrates what it was asked for whatever the rounding of
  * its start time (masters count time differently: k h, or a sum of steps). */
@@ -537,6 +625,10 @@ Status inst_do_step(Instance *inst, double t0, double step)
         const double event = model_next_event_time(inst->d.r, t);
         const double segment_end = event < t_end ? event : t_end;
         const double duration = segment_end < t_end ? segment_end - t : step - done;
+        if (!(duration > 0)) { /* an event a rounding away from it: nothing to integrate before it */
+            t = segment_end;
+            continue;
+        }
         model_update_discrete(inst->d.r, t);
         if (model_advance(inst->d.r, inst->x_new, t, duration)) {
             if (model_check_state(inst->d.r, inst->x_new, inst->reason)) return discard(inst, t);
