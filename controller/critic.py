@@ -13,6 +13,7 @@ weight law A^' = -alpha sigma (sigma A^ + q e^2 + r u*^2), sigma = (dphi/de) u*
 from __future__ import annotations
 
 import math
+from math import tanh
 
 BASES = ("tanh", "tanh2")
 
@@ -27,15 +28,24 @@ def gradient(basis: str, K: float, e: float) -> float:
 
 def correction(basis: str, K: float, r: float, A: float, e: float) -> tuple[float, float]:
     """(u*, dphi/de): the optimal part of the command and the basis gradient it came from."""
-    lam = gradient(basis, K, e)
+    t = tanh(K * e)  # gradient(), inline: this runs four times per frame
+    lam = K - K * t * t if basis == "tanh" else 2.0 * K * t * (1.0 - t * t)
     return -0.5 / r * lam * A, lam
 
 
 def weight_rates(alpha: float, q, r, A, e, u, lam) -> list[float]:
-    """A^' for channels i sharing one Hamiltonian: -alpha sigma_i (sigma.A + e'q e + u'r u), diagonal q, r."""
-    sigma = [li * ui for li, ui in zip(lam, u)]
-    bracket = (sum(si * ai for si, ai in zip(sigma, A)) + sum(qi * ei * ei for qi, ei in zip(q, e))
-               + sum(ri * ui * ui for ri, ui in zip(r, u)))
+    """A^' for channels i sharing one Hamiltonian: -alpha sigma_i (sigma.A + e'q e + u'r u), diagonal q, r.
+
+    The three sums run left to right in plain additions (not sum(), which Python 3.12 compensates)."""
+    sigma = []
+    sa = qe = ru = 0.0
+    for li, ui, ai, qi, ei, ri in zip(lam, u, A, q, e, r):
+        si = li * ui
+        sigma.append(si)
+        sa += si * ai
+        qe += qi * ei * ei
+        ru += ri * ui * ui
+    bracket = sa + qe + ru
     return [-alpha * si * bracket for si in sigma]
 
 

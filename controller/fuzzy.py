@@ -44,17 +44,23 @@ class Axis:
 
 
 class GridRuleBase:
-    """The rule base over the measured states; `wtw(values)` is w^T w in (0, 1]."""
+    """The rule base over the measured states; `wtw(values)` is w^T w in (0, 1].
+
+    `wtw` is straight-line code generated for this grid (`_compile`), the same operations in the
+    same order as `wtw_reference`, which says what it computes: a test holds the two to the bit.
+    Unrolled, it costs a third of the loops (docs/controllers.md, "What the FMU frame costs").
+    """
 
     def __init__(self, axes: list[Axis]):
         self.axes = list(axes)
         self._terms = [(tuple(a.centres()), 1.0 / (2.0 * a.sigma() ** 2)) for a in self.axes]
+        self.wtw = self._compile()
 
     @property
     def rules(self) -> int:
         return math.prod(a.n for a in self.axes)
 
-    def wtw(self, values) -> float:
+    def wtw_reference(self, values) -> float:
         exp = math.exp
         result = 1.0
         for x, (centres, inv2s2) in zip(values, self._terms):
@@ -69,3 +75,23 @@ class GridRuleBase:
                 s2 += m * m
             result *= s2 / (s1 * s1)
         return result
+
+    def _compile(self):
+        """wtw_reference unrolled over this grid's axes and centres, constants inlined by repr (exact)."""
+        lines = [f"def wtw(values):", f"    ({''.join(f'x{i}, ' for i in range(len(self._terms)))}) = values",
+                 "    result = 1.0"]
+        for i, (centres, inv2s2) in enumerate(self._terms):
+            d = [f"d{i}_{j}" for j in range(len(centres))]
+            m = [f"m{i}_{j}" for j in range(len(centres))]
+            for dj, c in zip(d, centres):
+                lines.append(f"    {dj} = (x{i} - {c!r}) * (x{i} - {c!r})")
+            lines.append(f"    d0 = {d[0]}" if len(d) == 1 else f"    d0 = min({', '.join(d)})")
+            for dj, mj in zip(d, m):
+                lines.append(f"    {mj} = exp((d0 - {dj}) * {inv2s2!r})")
+            lines.append(f"    s1 = 0.0 + {' + '.join(m)}")
+            lines.append(f"    s2 = 0.0 + {' + '.join(f'{mj} * {mj}' for mj in m)}")
+            lines.append("    result *= s2 / (s1 * s1)")
+        lines.append("    return result")
+        env = {"exp": math.exp}
+        exec("\n".join(lines), env)  # noqa: S102 (our own text: floats by repr, nothing from outside)
+        return env["wtw"]

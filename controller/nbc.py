@@ -25,7 +25,6 @@ from .nbc_params import NbcParameters
 from .rbf import GridRbf
 from .sacd import FUZZY_INPUTS
 from .sacd_altitude import desired_flight_path
-from .sacd_velocity import leaky
 
 SCALARS = ("int_V", "int_h", "int_g", "int_th", "int_Q", "theta_d", "Q_d", "gamma_f", "xi_V", "xi_Q")
 
@@ -46,6 +45,7 @@ class NbcLaw:
             setattr(self, name, 0.0)
         self.started = False
         self.gamma_d = self.theta_c = self.Q_c = 0.0
+        self._dt = math.nan  # the frame the cached decays belong to
 
     def step(self, dt, V, h, gamma, theta, Q, V_ref, V_ref_dot, h_ref, h_ref_dot, h_ref_ddot):
         """Commands (Phi, delta_e) from the sample at the start of a frame of length dt."""
@@ -94,24 +94,30 @@ class NbcLaw:
 
     def _advance(self, dt, S, e_V, e_h, e_g, e_th, e_Q, phi, delta) -> None:
         p = self.p
+        if dt != self._dt:  # the decays over a frame (leaky() inline), kept while the frame stays
+            self._dt = dt
+            self._decays = [(leak, math.exp(-leak * dt)) for leak in (1.0 / p.tau_th, 1.0 / p.tau_Q, 1.0 / p.tau_gd,
+                                                                     p.c_aux)]
+            decay = np.exp(-self._gamma * self._sigma * dt)
+            self._w_decay, self._w_gain = decay[:, None], (1.0 - decay) / self._sigma
+        (lth, dth), (lq, dq), (lgd, dgd), (la, da) = self._decays
         self.int_V += e_V * dt
         self.int_h += e_h * dt
         self.int_g += e_g * dt
         self.int_th += e_th * dt
         self.int_Q += e_Q * dt
-        self.theta_d = leaky(self.theta_d, self.theta_c / p.tau_th, 1.0 / p.tau_th, dt)
-        self.Q_d = leaky(self.Q_d, self.Q_c / p.tau_Q, 1.0 / p.tau_Q, dt)
+        self.theta_d = self.theta_d * dth + self.theta_c / p.tau_th / lth * (1.0 - dth)
+        self.Q_d = self.Q_d * dq + self.Q_c / p.tau_Q / lq * (1.0 - dq)
         if p.gamma_d_dot == "filter":
-            self.gamma_f = leaky(self.gamma_f, self.gamma_d / p.tau_gd, 1.0 / p.tau_gd, dt)
+            self.gamma_f = self.gamma_f * dgd + self.gamma_d / p.tau_gd / lgd * (1.0 - dgd)
         if p.aux:
             phi_applied = min(max(phi, p.Phi_min), p.Phi_max)
             de_applied = min(max(delta, p.delta_e_min), p.delta_e_max)
-            self.xi_V = leaky(self.xi_V, phi_applied - phi, p.c_aux, dt)
-            self.xi_Q = leaky(self.xi_Q, (de_applied - delta) / p.delta_e_sign, p.c_aux, dt)
+            self.xi_V = self.xi_V * da + (phi_applied - phi) / la * (1.0 - da)
+            self.xi_Q = self.xi_Q * da + (de_applied - delta) / p.delta_e_sign / la * (1.0 - da)
         # W' = Gamma (S e - sigma W) per network, exact over the frame with S e held.
-        decay = np.exp(-self._gamma * self._sigma * dt)
-        self.W *= decay[:, None]
-        self.W += np.outer(np.array([e_V, e_g, e_Q]) * ((1.0 - decay) / self._sigma), S)
+        self.W *= self._w_decay
+        self.W += np.outer(np.array([e_V, e_g, e_Q]) * self._w_gain, S)
 
     def weight_norms(self) -> tuple[float, float, float]:
         """||W|| of the velocity, flight-path and pitch-rate networks."""

@@ -49,6 +49,7 @@ class AltitudeLaw:
         self.U = [0.0, 0.0, 0.0]
         self.Z = [0.0, 0.0, 0.0]
         self.lam = [0.0, 0.0, 0.0]
+        self._dt = math.nan  # the frame _decays belong to
 
     def _gamma_d(self, h, V, gamma, h_ref, h_ref_dot, h_ref_ddot, V_ref_dot, first: bool):
         e_h, gamma_d, gamma_d_dot, self.gamma_f = desired_flight_path(
@@ -108,13 +109,20 @@ class AltitudeLaw:
         self.int_g += e_g * dt
         self.int_th += e_th * dt
         self.int_Q += e_Q * dt
-        self.phig = leaky(self.phig, 0.5 * p.lg * e_g * e_g * self._wtw, p.leak_g * p.kg1, dt)
-        self.phiQ = leaky(self.phiQ, 0.5 * p.lQ * e_Q * e_Q * self._wtw, p.leak_Q * p.kQ1, dt)
-        self.theta_d = leaky(self.theta_d, self.theta_c / p.tau_th, 1.0 / p.tau_th, dt)
-        self.Q_d = leaky(self.Q_d, self.Q_c / p.tau_Q, 1.0 / p.tau_Q, dt)
+        if dt != self._dt:  # the five decays over a frame, leaky() inline (the frame rarely changes)
+            self._dt = dt
+            self._decays = [(leak, math.exp(-leak * dt)) for leak in
+                            (p.leak_g * p.kg1, p.leak_Q * p.kQ1, 1.0 / p.tau_th, 1.0 / p.tau_Q, 1.0 / p.tau_gd)]
+        (lg, dg), (lq, dq), (lth, dth), (lqd, dqd), (lgd, dgd) = self._decays
+        self.phig = self.phig * dg + 0.5 * p.lg * e_g * e_g * self._wtw / lg * (1.0 - dg)
+        self.phiQ = self.phiQ * dq + 0.5 * p.lQ * e_Q * e_Q * self._wtw / lq * (1.0 - dq)
+        self.theta_d = self.theta_d * dth + self.theta_c / p.tau_th / lth * (1.0 - dth)
+        self.Q_d = self.Q_d * dqd + self.Q_c / p.tau_Q / lqd * (1.0 - dqd)
         if p.gamma_d_dot == "filter":
-            self.gamma_f = leaky(self.gamma_f, self.gamma_d / p.tau_gd, 1.0 / p.tau_gd, dt)
-        self.AZ = [a + r * dt for a, r in zip(self.AZ, rates)]
+            self.gamma_f = self.gamma_f * dgd + self.gamma_d / p.tau_gd / lgd * (1.0 - dgd)
+        a1, a2, a3 = self.AZ
+        r1, r2, r3 = rates
+        self.AZ = [a1 + r1 * dt, a2 + r2 * dt, a3 + r3 * dt]
 
     _STATE = ("int_h", "int_g", "int_th", "int_Q", "phig", "phiQ", "theta_d", "Q_d", "gamma_f")
 

@@ -28,6 +28,7 @@ class VelocityLaw:
         self.phiV = p.phiV0
         self.AV = p.AV0
         self.Phi_s = self.Phi_opt = 0.0
+        self._dt = math.nan  # the frame _decay belongs to
 
     def command(self, V: float, V_ref: float, V_ref_dot: float, wtw: float,
                 preset_to: float | None = None) -> float:
@@ -47,7 +48,11 @@ class VelocityLaw:
         p, e = self.p, self._e
         rate_A = critic.weight_rate(p.alphaV, p.qV, p.rV, self.AV, e, self.Phi_opt, self._lam)
         self.int_V += e * dt
-        self.phiV = leaky(self.phiV, 0.5 * p.lV * e * e * self._wtw, p.leak_V * p.kV1, dt)
+        if dt != self._dt:  # leaky(), inline with its decay kept for the frame
+            self._dt, self._leak = dt, p.leak_V * p.kV1
+            self._decay = math.exp(-self._leak * dt)
+        d = self._decay
+        self.phiV = self.phiV * d + 0.5 * p.lV * e * e * self._wtw / self._leak * (1.0 - d)
         self.AV += rate_A * dt
 
     def state(self) -> list[float]:

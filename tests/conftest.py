@@ -1,8 +1,16 @@
-"""Session fixtures: the real plant FMU, built once from this checkout."""
+"""Session fixtures: the real plant FMU, built once from this checkout.
+
+The suite runs on every core (pytest-xdist, `-n auto` in pyproject.toml). What is expensive to make
+(the FMUs, the misbehaving fixtures, the shared nominal runs) is made once per test run by the
+first worker that asks, under a file lock, and shared read-only with the others (`shared_dir`).
+"""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
+import pickle
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,10 +26,32 @@ from plant_fmu.build import FMI_VERSIONS, FMU_NAMES, NATIVE_MODELS, build
 from plant_fmu.reference_variables import REFERENCE
 
 
+@contextlib.contextmanager
+def shared_dir(tmp_path_factory, name: str):
+    """(directory, ready) of something every worker of this test run shares: ready is False for the
+    one worker that must make it, which it does inside the block while the others wait on the lock.
+    A block that fails leaves it unmade, for the next worker to try (and fail) again."""
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # the run's directory, above each worker's own
+    d = base / f"shared-{name}"
+    with open(base / f"shared-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        done = d / ".made"
+        ready = done.exists()
+        if not ready:
+            shutil.rmtree(d, ignore_errors=True)
+            d.mkdir()
+        yield d, ready
+        if not ready:
+            done.touch()
+
+
 @pytest.fixture(scope="session")
 def plant_fmu(tmp_path_factory) -> Path:
-    """HfvPlant.fmu built by the project's builder."""
-    return build(tmp_path_factory.mktemp("fmus"))
+    """HfvPlant.fmu built by the project's builder (once per test run, see shared_dir)."""
+    with shared_dir(tmp_path_factory, "fmus") as (d, ready):
+        return d / FMU_NAMES[2] if ready else build(d)
 
 
 @pytest.fixture(scope="session")
@@ -169,15 +199,16 @@ def build_dir(plant_fmu, tmp_path_factory) -> Path:
     from cosim.config import catalog
     from plant_fmu.build import MODEL_NAME, inputs_digest
 
-    d = tmp_path_factory.mktemp("build")
-    for name in [n for model in NATIVE_MODELS for n in model.fmu_names.values()]:
-        shutil.copyfile(plant_fmu.parent / name, d / name)
-    (d / f".{MODEL_NAME}.digest").write_text(inputs_digest())
-    catalog.reference(d)
-    catalog.reference(d, native=False)
-    catalog.controller("lqr", d)
-    catalog.controller("sacd", d)
-    catalog.controller("nbc", d)
+    with shared_dir(tmp_path_factory, "build") as (d, ready):
+        if not ready:
+            for name in [n for model in NATIVE_MODELS for n in model.fmu_names.values()]:
+                shutil.copyfile(plant_fmu.parent / name, d / name)
+            (d / f".{MODEL_NAME}.digest").write_text(inputs_digest())
+            catalog.reference(d)
+            catalog.reference(d, native=False)
+            catalog.controller("lqr", d)
+            catalog.controller("sacd", d)
+            catalog.controller("nbc", d)
     return d
 
 
@@ -218,8 +249,11 @@ def nominal_runs(build_dir, tmp_path_factory):
 
     runs = {}
     for scheme in ("gauss-seidel", "jacobi"):
-        out = tmp_path_factory.mktemp(f"nominal-{scheme}")
-        runs[scheme] = (run_scenario("nominal", out, controller="lqr", scheme=scheme, build_dir=build_dir), out)
+        with shared_dir(tmp_path_factory, f"nominal-{scheme}") as (out, ready):
+            if not ready:
+                result = run_scenario("nominal", out, controller="lqr", scheme=scheme, build_dir=build_dir)
+                (out / "result.pickle").write_bytes(pickle.dumps(result))
+            runs[scheme] = (pickle.loads((out / "result.pickle").read_bytes()), out)
     return runs
 
 
@@ -252,13 +286,14 @@ def test_fmu(tmp_path_factory):
     def make(module: str) -> Path:
         if module not in built:
             mode, cls = MISBEHAVING[module]
-            dest = tmp_path_factory.mktemp(module)
-            script = dest / "src" / f"{module}.py"
-            script.parent.mkdir()
-            script.write_text(template.replace('MODE = "crash"', f'MODE = "{mode}"')
-                              .replace("MisbehavingController", cls))
-            subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "--dest", str(dest)],
-                           check=True, capture_output=True)
+            with shared_dir(tmp_path_factory, module) as (dest, ready):
+                if not ready:
+                    script = dest / "src" / f"{module}.py"
+                    script.parent.mkdir()
+                    script.write_text(template.replace('MODE = "crash"', f'MODE = "{mode}"')
+                                      .replace("MisbehavingController", cls))
+                    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "--dest",
+                                    str(dest)], check=True, capture_output=True)
             built[module] = dest / f"{cls}.fmu"
         return built[module]
 
@@ -282,9 +317,11 @@ def pid_fmu(tmp_path_factory) -> Path:
     import subprocess
     import sys
 
-    dest = tmp_path_factory.mktemp("pid")
-    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(ROOT / "examples" / "pid_controller.py"),
-                    "--dest", str(dest)], check=True, capture_output=True)
+    with shared_dir(tmp_path_factory, "pid") as (dest, ready):
+        if not ready:
+            subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                            str(ROOT / "examples" / "pid_controller.py"), "--dest", str(dest)],
+                           check=True, capture_output=True)
     return dest / "PidController.fmu"
 
 

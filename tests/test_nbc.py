@@ -8,6 +8,8 @@ import subprocess
 import numpy as np
 import pytest
 from fmpy import read_model_description
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controller.fuzzy import Axis
 from controller.nbc import NbcLaw
@@ -26,6 +28,15 @@ def test_grid_activations_are_products_of_one_dimensional_gaussians():
     expected = [math.exp(-(x[0] - c0) ** 2 / 2.0) * math.exp(-(x[1] - c1) ** 2 / (2 * 1.0 ** 2))
                 for c0 in (0.0, 1.0, 2.0) for c1 in (-1.0, 1.0)]
     np.testing.assert_allclose(s, expected, rtol=1e-14)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1e5, 1e5), min_size=5, max_size=5))
+def test_gathered_activations_are_the_kronecker_product_to_the_bit(x):
+    rbf = NbcLaw(NbcParameters()).rbf
+    assert (rbf.activations(x) == rbf.activations_reference(x)).all()
+    odd = GridRbf([Axis(0.0, 2.0, 4), Axis(-1.0, 1.0, 1), Axis(0.0, 1.0, 2, 0.3)])
+    assert (odd.activations(x[:3]) == odd.activations_reference(x[:3])).all()
 
 
 def test_default_network_has_243_nodes_per_function():

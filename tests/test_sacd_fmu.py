@@ -199,3 +199,47 @@ def test_a_non_positive_velocity_discards_with_a_reason(sacd_fmu):
     s.set(V=0.0)
     assert s.fmu.dll.fmi2DoStep(s.fmu.component, 0.0, 1e-3, 1) == 2
     assert "the laws need a positive velocity" in s.log.last()
+
+
+def test_the_restored_state_gives_back_the_internals_of_its_moment(sacd_fmu):
+    # Internals are read from the law when asked; after a restore they are those saved, not the latest.
+    s = Slave(sacd_fmu, "sacd-internals")
+    s.fmu.exitInitializationMode()
+    s.set(**AT_TRIM)
+    s.set(V=7699.0, h=85002.0)
+    for k in range(10):
+        s.fmu.doStep(k * 1e-3, 1e-3)
+    names = ("Phi_s", "Phi_opt", "delta_s", "delta_opt", "AV", "AZ1", "AZ2", "AZ3", "phiV", "phig", "phiQ",
+             "gamma_d", "theta_d", "Q_d")
+    saved, state = s.get(*names), s.fmu.getFMUstate()
+    s.set(V=7650.0)
+    for k in range(10, 20):
+        s.fmu.doStep(k * 1e-3, 1e-3)
+    assert s.get(*names) != saved
+    s.fmu.setFMUstate(state)
+    assert s.get(*names) == saved
+
+
+def test_inputs_set_one_by_one_in_any_order_act_as_set_together(sacd_fmu):
+    together, alone = Slave(sacd_fmu, "sacd-together"), Slave(sacd_fmu, "sacd-alone")
+    sample = dict(AT_TRIM, V=7701.5, h=84990.0, gamma=0.001, Q=-0.002, V_ref_dot=0.1, h_ref_dot=0.5, h_ref_ddot=0.01)
+    for s in (together, alone):
+        s.fmu.exitInitializationMode()
+    together.set(**sample)
+    for name in reversed(CONTRACT_INPUTS):
+        alone.set(**{name: sample[name]})
+    for s in (together, alone):
+        s.fmu.doStep(0.0, 1e-3)
+    assert alone.get("delta_e", "Phi", "AV", "V", "h_ref") == together.get("delta_e", "Phi", "AV", "V", "h_ref")
+    assert alone.get("kV1") == [10.0] and alone.get("V") == [7701.5]
+
+
+def test_a_value_reference_that_is_not_a_real_is_refused(sacd_fmu):
+    # pythonfmu turns the TypeError into fmi2Fatal: the instance is not used again.
+    for call in ("getReal", "setReal"):
+        s = Slave(sacd_fmu, f"sacd-{call}")
+        s.fmu.exitInitializationMode()
+        variant = next(v.valueReference for v in s.md.modelVariables if v.name == "variant")
+        with pytest.raises(Exception, match="status 4"):
+            s.fmu.getReal([variant]) if call == "getReal" else s.fmu.setReal([variant], [1.0])
+        assert any("valueReference=" in r.message and "is not of type Real" in r.message for r in s.log.records)

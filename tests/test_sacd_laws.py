@@ -174,3 +174,23 @@ def test_any_finite_sample_gives_finite_commands_or_a_clear_failure(values, dt):
         assert "not finite" in str(exc)
     else:
         assert math.isfinite(phi) and math.isfinite(de)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6), min_size=5, max_size=5))
+def test_the_unrolled_fuzzy_basis_is_the_loop_to_the_bit(x):
+    rules = SacdLaw(SacdParameters()).rules
+    assert rules.wtw(x) == rules.wtw_reference(x)
+    odd = GridRuleBase([Axis(-1.0, 1.0, 1), Axis(0.0, 3.0, 4, 0.6)])
+    assert odd.wtw(x[:2]) == odd.wtw_reference(x[:2])
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.floats(-10.0, 10.0), min_size=9, max_size=9))
+def test_weight_rates_add_left_to_right(v):
+    q, r, A, e, u, lam = [5.0, 4.0, 3.0], [1.0, 2.0, 0.5], v[0:3], v[3:6], v[6:9], [0.2, -0.1, 0.05]
+    sigma = [li * ui for li, ui in zip(lam, u)]
+    bracket = (((sigma[0] * A[0] + sigma[1] * A[1]) + sigma[2] * A[2])
+               + ((q[0] * e[0] * e[0] + q[1] * e[1] * e[1]) + q[2] * e[2] * e[2])
+               + ((r[0] * u[0] * u[0] + r[1] * u[1] * u[1]) + r[2] * u[2] * u[2]))
+    assert critic.weight_rates(0.5, q, r, A, e, u, lam) == [-0.5 * s * bracket for s in sigma]

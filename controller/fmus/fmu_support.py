@@ -10,8 +10,11 @@ flight computer's contract. The builder bundles this module with the laws.
 from __future__ import annotations
 
 import json
-import math
 import os
+from functools import partial
+from math import inf as INF, isfinite
+from operator import itemgetter
+from typing import Callable
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
@@ -29,15 +32,20 @@ class LawSlave(Fmi2Slave):
 
     - `fields()`: (name, type, default, description) of every parameter;
     - `inputs` (all registered; `law_inputs`, a subset the law's step takes), `outputs` (what the
-      law's step returns, in order), `internals` ({name: description} that `publish` sets);
+      law's step returns, in order), `internals` ({name: (description, getter of the law)}: outputs
+      read from the law when an importer asks, not copied after every step);
     - `make_law(values)`, `initial_outputs()` (before the first step), `step_law(t, dt, inputs)`.
+
+    The per-step path is lean (docs/controllers.md, "What the FMU frame costs"): inputs and outputs
+    live in two lists, `set_real`/`get_real` of the importer's usual value-reference lists are one
+    list comparison and a slice, and the internals are computed only when read.
     """
 
     fields = staticmethod(lambda: [])
     inputs: tuple[str, ...] = ()
     law_inputs: tuple[str, ...] | None = None
     outputs: tuple[str, ...] = ()
-    internals: dict[str, str] = {}
+    internals: dict[str, tuple[str, Callable]] = {}
     descriptions: dict[str, str] = {}  # of inputs and outputs
     baked_file = ""  # a JSON file in resources/ with parameter defaults from the build
 
@@ -61,13 +69,38 @@ class LawSlave(Fmi2Slave):
             setattr(self, name, kind(bound.get(name, baked.get(name, default))))
             self.register_variable(KINDS[kind](name, description=doc, **PARAMETER))
         starts = baked.get("input_starts", {})  # the inputs' start values (controllers: the trim point)
-        for name in self.inputs:
-            setattr(self, name, float(starts.get(name, 0.0)))
-            self.register_variable(Real(name, causality=Fmi2Causality.input, description=self.descriptions.get(name)))
-        for name, doc in [*((n, self.descriptions.get(n)) for n in self.outputs), *self.internals.items()]:
-            setattr(self, name, 0.0)
-            self.register_variable(Real(name, description=doc, **OUTPUT))
+        self._in = [float(starts.get(name, 0.0)) for name in self.inputs]
+        self._out = [0.0] * len(self.outputs)
+        self._readers: dict[int, Callable[[], float]] = {}  # value reference -> getter, every Real
+        self._writers: dict[int, Callable[[float], None]] = {}  # value reference -> setter, settable Reals
+        for i, name in enumerate(self.inputs):
+            var = Real(name, causality=Fmi2Causality.input, description=self.descriptions.get(name),
+                       getter=partial(_item, self, "_in", i), setter=partial(_set_item, self, "_in", i))
+            self.register_variable(var)
+        for i, name in enumerate(self.outputs):
+            self.register_variable(Real(name, description=self.descriptions.get(name), **OUTPUT,
+                                        getter=partial(_item, self, "_out", i),
+                                        setter=partial(_set_item, self, "_out", i)))
+        self._frozen: dict[str, float] | None = None  # internals as a restored FMU state had them
+        for name, (doc, read) in self.internals.items():
+            self.register_variable(Real(name, description=doc, **OUTPUT,
+                                        getter=partial(self._internal, name, read)))
+        for vr, var in self.vars.items():
+            if isinstance(var, Real):
+                self._readers[vr] = var.getter
+                if var.setter is not None:
+                    self._writers[vr] = var.setter
+        first_in = len(self.vars) - len(self.internals) - len(self.outputs) - len(self.inputs)
+        self._in_vrs = list(range(first_in, first_in + len(self.inputs)))
+        self._out_vrs = list(range(first_in + len(self.inputs), first_in + len(self.inputs) + len(self.outputs)))
+        names = self.law_inputs if self.law_inputs is not None else self.inputs
+        picked = [self.inputs.index(n) for n in names]
+        self._pick = (None if names == self.inputs else itemgetter(*picked) if len(picked) > 1
+                      else lambda values: (values[picked[0]],))
+        self._law_input_names = names
+        self._getters: dict[tuple[int, ...], Callable[[], list[float]]] = {}
         self.law = None
+        self._law_step = None
         self.start_time = 0.0
 
     def baked_defaults(self, baked: dict) -> dict:
@@ -83,8 +116,41 @@ class LawSlave(Fmi2Slave):
     def step_law(self, t: float, dt: float, inputs: list[float]) -> tuple[float, ...]:
         return self.law.step(dt, *inputs)
 
-    def publish(self) -> None:
-        """Copy the law's internals to their outputs (after every step)."""
+    def _internal(self, name: str, read: Callable) -> float:
+        if self._frozen is not None:
+            return self._frozen[name]
+        return float(read(self.law)) if self.law is not None else 0.0
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """Set Real variables; the importer's list of all inputs in order is one list assignment."""
+        if vrs == self._in_vrs:
+            self._in = values  # pythonfmu builds a fresh list of floats for every call
+            return
+        writers = self._writers
+        for vr, value in zip(vrs, values):
+            write = writers.get(vr)
+            if write is None:
+                raise TypeError(f"Variable with valueReference={vr} is not of type Real or cannot be set!")
+            write(value)
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """Get Real variables; a list of value references seen before reuses its compiled reader."""
+        if vrs == self._out_vrs:
+            return self._out
+        key = tuple(vrs)
+        get = self._getters.get(key)
+        if get is None:
+            get = self._getters[key] = self._compile_getter(key)
+        return get()
+
+    def _compile_getter(self, vrs: tuple[int, ...]) -> Callable[[], list[float]]:
+        readers = []
+        for vr in vrs:
+            read = self._readers.get(vr)
+            if read is None:
+                raise TypeError(f"Variable with valueReference={vr} is not of type Real!")
+            readers.append(read)
+        return lambda: [float(read()) for read in readers]
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self.start_time = start_time
@@ -96,30 +162,34 @@ class LawSlave(Fmi2Slave):
         except ValueError as exc:
             self.log(str(exc), Fmi2Status.error)
             raise
-        self._set_outputs(self.initial_outputs())
-        self.publish()
+        self._out = [float(v) for v in self.initial_outputs()]
+        # The law's own step when step_law is not overridden: one Python call less per step.
+        self._law_step = self.law.step if type(self).step_law is LawSlave.step_law else None
 
     def do_step(self, current_time, step_size):
-        names = self.law_inputs if self.law_inputs is not None else self.inputs
-        values = [getattr(self, n) for n in names]
-        bad = [n for n, x in zip(names, values) if not math.isfinite(x)]
-        if bad:
-            self.log(f"non-finite input {', '.join(bad)} at t={current_time}", Fmi2Status.discard)
-            return False
-        if not (math.isfinite(step_size) and step_size > 0):
+        values = self._in if self._pick is None else self._pick(self._in)
+        if not isfinite(sum(values)):  # one sum: finite unless an input is not (or the sum overflows)
+            bad = [n for n, x in zip(self._law_input_names, values) if not isfinite(x)]
+            if bad:
+                self.log(f"non-finite input {', '.join(bad)} at t={current_time}", Fmi2Status.discard)
+                return False
+        if not 0.0 < step_size < INF:  # NaN fails too
             self.log(f"step size must be positive and finite, got {step_size}", Fmi2Status.error)
             return False
         try:
-            self._set_outputs(self.step_law(current_time, step_size, values))
+            law_step = self._law_step
+            out = [*(law_step(step_size, *values) if law_step is not None
+                     else self.step_law(current_time, step_size, values))]
         except (FloatingPointError, OverflowError, ValueError) as exc:
             self.log(f"t={current_time}: {exc}", Fmi2Status.discard)
             return False
-        self.publish()
+        if len(out) != len(self._out):  # pythonfmu's getReal would read past the list
+            self.log(f"t={current_time}: the law returned {len(out)} outputs, not {len(self._out)}",
+                     Fmi2Status.error)
+            return False
+        self._out = out
+        self._frozen = None
         return True
-
-    def _set_outputs(self, values) -> None:
-        for name, value in zip(self.outputs, values):
-            setattr(self, name, value)
 
     def _get_fmu_state(self):
         state = super()._get_fmu_state()
@@ -128,9 +198,19 @@ class LawSlave(Fmi2Slave):
 
     def _set_fmu_state(self, state):
         law_state = state.pop("_law_state", None)
+        frozen = {name: state.pop(name) for name in self.internals if name in state}
         super()._set_fmu_state(state)
         if self.law and law_state is not None:
             self.law.set_state(law_state)
+        self._frozen = frozen if len(frozen) == len(self.internals) else None
+
+
+def _item(owner, attr: str, i: int) -> float:
+    return getattr(owner, attr)[i]
+
+
+def _set_item(owner, attr: str, i: int, value: float) -> None:
+    getattr(owner, attr)[i] = float(value)
 
 
 class ControllerSlave(LawSlave):

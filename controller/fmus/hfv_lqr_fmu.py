@@ -11,7 +11,8 @@ class LqrController(fmu_support.ControllerSlave):
     baked_file = "lqr_design.json"
     fields = staticmethod(lqr.parameter_fields)
     law_inputs = lqr.LAW_INPUTS
-    internals = {"int_V": "integral of the V error", "int_h": "integral of the h error"}
+    internals = {"int_V": ("integral of the V error", lambda law: law.int_V),
+                 "int_h": ("integral of the h error", lambda law: law.int_h)}
 
     def baked_defaults(self, baked):
         return {**baked, **baked.get("gains", {})}
@@ -19,5 +20,3 @@ class LqrController(fmu_support.ControllerSlave):
     def make_law(self, values):
         return lqr.LqrLaw.from_parameters(values)
 
-    def publish(self):
-        self.int_V, self.int_h = self.law.state()

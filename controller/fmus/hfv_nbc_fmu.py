@@ -6,12 +6,16 @@ Needs numpy in the host Python (its networks are vectors), as FMPy and libcosimp
 from controller import nbc, nbc_params  # the builder bundles the laws under a unique name
 from controller.fmus import fmu_support  # bundled into that same package
 
+# Read from the law when an importer asks (a weight norm costs a pass over its network).
 INTERNALS = {
-    "xi_V": "auxiliary error state of Phi (saturation compensation)",
-    "xi_Q": "auxiliary error state of delta_e (saturation compensation)",
-    "normW_V": "norm of the velocity network weights", "normW_g": "norm of the flight-path network weights",
-    "normW_Q": "norm of the pitch-rate network weights", "gamma_d": "desired flight-path angle [rad]",
-    "theta_d": "filtered pitch command [rad]", "Q_d": "filtered pitch-rate command [rad/s]",
+    "xi_V": ("auxiliary error state of Phi (saturation compensation)", lambda law: law.xi_V),
+    "xi_Q": ("auxiliary error state of delta_e (saturation compensation)", lambda law: law.xi_Q),
+    "normW_V": ("norm of the velocity network weights", lambda law: law.weight_norms()[0]),
+    "normW_g": ("norm of the flight-path network weights", lambda law: law.weight_norms()[1]),
+    "normW_Q": ("norm of the pitch-rate network weights", lambda law: law.weight_norms()[2]),
+    "gamma_d": ("desired flight-path angle [rad]", lambda law: law.gamma_d),
+    "theta_d": ("filtered pitch command [rad]", lambda law: law.theta_d),
+    "Q_d": ("filtered pitch-rate command [rad/s]", lambda law: law.Q_d),
 }
 
 
@@ -26,8 +30,3 @@ class NbcController(fmu_support.ControllerSlave):
     def make_law(self, values):
         return nbc.NbcLaw(nbc_params.NbcParameters(**values))
 
-    def publish(self):
-        law = self.law
-        self.xi_V, self.xi_Q = law.xi_V, law.xi_Q
-        self.normW_V, self.normW_g, self.normW_Q = law.weight_norms()
-        self.gamma_d, self.theta_d, self.Q_d = law.gamma_d, law.theta_d, law.Q_d

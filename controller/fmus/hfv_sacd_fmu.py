@@ -3,16 +3,26 @@
 from controller import sacd, sacd_params  # the builder bundles the laws under a unique name
 from controller.fmus import fmu_support  # bundled into that same package
 
+# Read from the law when an importer asks. The command parts belong to the sample just taken;
+# the states are those the next sample starts from.
 INTERNALS = {
-    "Phi_s": "main part of the Phi command, before the effectiveness scaling",
-    "Phi_opt": "critic (optimal) part of the Phi command, before the effectiveness scaling",
-    "delta_s": "main part of the elevator command, before the effectiveness scaling",
-    "delta_opt": "critic (optimal) part of the elevator command, before the effectiveness scaling",
-    "AV": "velocity critic weight", "AZ1": "altitude critic weight (e_gamma)",
-    "AZ2": "altitude critic weight (e_theta)", "AZ3": "altitude critic weight (e_Q)",
-    "phiV": "adaptive parameter of the velocity law", "phig": "adaptive parameter of the flight-path step",
-    "phiQ": "adaptive parameter of the pitch-rate step", "gamma_d": "desired flight-path angle [rad]",
-    "theta_d": "filtered pitch command [rad]", "Q_d": "filtered pitch-rate command [rad/s]",
+    "Phi_s": ("main part of the Phi command, before the effectiveness scaling", lambda law: law.velocity.Phi_s),
+    "Phi_opt": ("critic (optimal) part of the Phi command, before the effectiveness scaling",
+                lambda law: law.velocity.Phi_opt),
+    "delta_s": ("main part of the elevator command, before the effectiveness scaling",
+                lambda law: law.altitude.delta_s),
+    "delta_opt": ("critic (optimal) part of the elevator command, before the effectiveness scaling",
+                  lambda law: law.altitude.delta_opt),
+    "AV": ("velocity critic weight", lambda law: law.velocity.AV),
+    "AZ1": ("altitude critic weight (e_gamma)", lambda law: law.altitude.AZ[0]),
+    "AZ2": ("altitude critic weight (e_theta)", lambda law: law.altitude.AZ[1]),
+    "AZ3": ("altitude critic weight (e_Q)", lambda law: law.altitude.AZ[2]),
+    "phiV": ("adaptive parameter of the velocity law", lambda law: law.velocity.phiV),
+    "phig": ("adaptive parameter of the flight-path step", lambda law: law.altitude.phig),
+    "phiQ": ("adaptive parameter of the pitch-rate step", lambda law: law.altitude.phiQ),
+    "gamma_d": ("desired flight-path angle [rad]", lambda law: law.altitude.gamma_d),
+    "theta_d": ("filtered pitch command [rad]", lambda law: law.altitude.theta_d),
+    "Q_d": ("filtered pitch-rate command [rad/s]", lambda law: law.altitude.Q_d),
 }
 
 
@@ -27,10 +37,3 @@ class SacdController(fmu_support.ControllerSlave):
     def make_law(self, values):
         return sacd.SacdLaw(sacd_params.SacdParameters(**values))
 
-    def publish(self):
-        # The command parts belong to the sample just taken; the states are those the next sample starts from.
-        v, a = self.law.velocity, self.law.altitude
-        self.Phi_s, self.Phi_opt, self.delta_s, self.delta_opt = v.Phi_s, v.Phi_opt, a.delta_s, a.delta_opt
-        self.AV, (self.AZ1, self.AZ2, self.AZ3) = v.AV, a.AZ
-        self.phiV, self.phig, self.phiQ = v.phiV, a.phig, a.phiQ
-        self.gamma_d, self.theta_d, self.Q_d = a.gamma_d, a.theta_d, a.Q_d
