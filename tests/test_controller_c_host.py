@@ -7,6 +7,7 @@ pythonfmu's binary is not linked against libpython; the builder adds what a C ho
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -87,3 +88,22 @@ def test_without_the_builders_addition_a_c_host_cannot_load_it(build_dir, host, 
     proc = subprocess.run([str(host), str(so), md.guid, (unzipped / "resources").as_uri(), "1", "0.001"],
                           capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 3 and "undefined symbol: _Py_NoneStruct" in proc.stderr
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed (Debian package valgrind)")
+def test_a_c_host_exits_without_touching_freed_memory(build_dir, host, tmp_path):
+    """pythonfmu's library destructor reads its freed interpreter helper at exit unless the FMU registered
+    the release before it (controller/fmus/fmu_support.py, release_at_exit): valgrind finds no invalid access."""
+    fmu = build_dir / "LqrController.fmu"
+    md = read_model_description(str(fmu))
+    unzipped = Path(extract(str(fmu), str(tmp_path / "u")))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONPATH", "PYTHONHOME")}
+    proc = subprocess.run(["valgrind", f"--suppressions={ROOT / 'tests' / 'valgrind' / 'glibc.supp'}",
+                           "--error-exitcode=99", str(host),
+                           str(unzipped / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"), md.guid,
+                           (unzipped / "resources").as_uri(), "10", "0.001",
+                           *(f"{vr[k]}={v!r}" for k, v in INPUTS.items()), f"@{vr['Phi']}"],
+                          capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Invalid read" not in proc.stderr and "Invalid write" not in proc.stderr

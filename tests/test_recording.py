@@ -73,3 +73,20 @@ def test_a_nan_in_a_later_block_reaches_the_bounds_so_a_gate_fails():
     stream.write(t[50:], v[50:])
     m = stream.metrics(result(t, v))
     assert math.isnan(m["y_err_min"]) and math.isnan(m["y_err_max"])
+
+
+@given(cuts=st.lists(st.integers(1, 2999), max_size=12, unique=True))
+@settings(max_examples=60, deadline=None)
+def test_metrics_have_the_same_bits_however_the_rows_are_cut_into_blocks(cuts):
+    # Blocks end at wall-clock flushes: where they end must not reach the last bit of a metric.
+    t, v = rows(3000, seed=3)
+    whole = run_metrics(result(t, v), TRACK, COMMAND, INDICATOR)
+    stream = MetricsStream(TRACK, COMMAND, INDICATOR)
+    stream.begin(NAMES)
+    bounds = [0, *sorted(cuts), len(t)]
+    for a, b in zip(bounds, bounds[1:]):
+        stream.write(t[a:b], v[a:b])
+    streamed = stream.metrics(result(t, v))
+    for key, value in whole.items():
+        if key not in ("wall_time", "real_time_factor", "loop_time", "us_per_step"):
+            assert streamed[key] == value or (value != value and streamed[key] != streamed[key]), key

@@ -51,6 +51,7 @@ class LawSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        release_at_exit(self.resources, type(self).__name__)
         baked = {}
         path = os.path.join(self.resources or "", self.baked_file)
         if self.baked_file and os.path.exists(path):
@@ -82,9 +83,11 @@ class LawSlave(Fmi2Slave):
                                         getter=partial(_item, self, "_out", i),
                                         setter=partial(_set_item, self, "_out", i)))
         self._frozen: dict[str, float] | None = None  # internals as a restored FMU state had them
+        self._internal_at: dict[int, Callable] = {}  # value reference -> reader of the law, every internal
         for name, (doc, read) in self.internals.items():
-            self.register_variable(Real(name, description=doc, **OUTPUT,
-                                        getter=partial(self._internal, name, read)))
+            var = Real(name, description=doc, **OUTPUT, getter=partial(self._internal, name, read))
+            self.register_variable(var)
+            self._internal_at[var.value_reference] = read
         for vr, var in self.vars.items():
             if isinstance(var, Real):
                 self._readers[vr] = var.getter
@@ -150,7 +153,21 @@ class LawSlave(Fmi2Slave):
             if read is None:
                 raise TypeError(f"Variable with valueReference={vr} is not of type Real!")
             readers.append(read)
-        return lambda: [float(read()) for read in readers]
+        general = lambda: [float(read()) for read in readers]  # noqa: E731
+        # What a recorder asks for, outputs and internals, straight from the lists and the law.
+        out_at, internal_at = {vr: i for i, vr in enumerate(self._out_vrs)}, self._internal_at
+        if not all(vr in out_at or vr in internal_at for vr in vrs):
+            return general
+        items = [(out_at.get(vr, -1), internal_at.get(vr)) for vr in vrs]
+
+        def get() -> list[float]:
+            law = self.law
+            if law is None or self._frozen is not None:
+                return general()
+            out = self._out
+            return [out[i] if read is None else float(read(law)) for i, read in items]
+
+        return get
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self.start_time = start_time
@@ -203,6 +220,40 @@ class LawSlave(Fmi2Slave):
         if self.law and law_state is not None:
             self.law.set_state(law_state)
         self._frozen = frozen if len(frozen) == len(self.internals) else None
+
+
+_RELEASED_AT_EXIT: set[str] = set()  # the FMU binaries of this process whose release is registered
+
+
+def release_at_exit(resources: str | None, model_identifier: str) -> None:
+    """Have the C runtime call this FMU binary's `finalizePythonInterpreter` at exit, before pythonfmu's
+    static holding the interpreter helper is destroyed (docs/master.md, "Process exit with Python FMUs").
+
+    pythonfmu's library destructor makes that call only after the C++ runtime has freed the helper's
+    block, which corrupts the heap of a C host (fmusim, a tool's loader) at exit. exit() runs its
+    handlers last-registered first, and the static was registered when the binary was loaded: this
+    handler, registered at the first instantiation, runs before it. The pointer is then empty and
+    both later calls do nothing. A Python host (this tool, FMPy) that already emptied it loses nothing.
+    """
+    if os.name != "posix" or not resources:
+        return
+    binary = os.path.join(os.path.dirname(os.path.abspath(resources)), "binaries", "linux64",
+                          f"{model_identifier}.so")
+    if binary in _RELEASED_AT_EXIT or not os.path.exists(binary):
+        return
+    import ctypes  # only here: the per-step path needs none of it
+
+    try:
+        lib = ctypes.CDLL(binary, mode=os.RTLD_NOLOAD | os.RTLD_NOW)
+        release = ctypes.cast(lib.finalizePythonInterpreter, ctypes.c_void_p).value
+    except (OSError, AttributeError):
+        return  # not loaded from there, or not pythonfmu's binary: nothing of ours to order
+    # atexit() itself is no exported symbol of glibc; it registers through __cxa_atexit with no DSO.
+    # The handler takes no argument; the null one it is given is harmless in the C calling conventions.
+    register = ctypes.CDLL(None).__cxa_atexit
+    register.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    if register(release, None, None) == 0:
+        _RELEASED_AT_EXIT.add(binary)
 
 
 def _item(owner, attr: str, i: int) -> float:

@@ -636,42 +636,51 @@ class Master:
         at which an interrupt was requested.
 
         Before every FMI call its code goes into the beacon (one store into memory), and the time
-        of each step's start: what a supervisor reports if the process dies in the call."""
-        jacobi = scheme == "jacobi"
-        stages, probes = plan.stages, plan.probes
-        mark, at = beacon.slots, beacon.reals
-        for k in range(k0, k1):
-            if intr.requested:
-                return ("interrupted", "interrupted by the user (Ctrl-C)"), k
-            t = t0 + k * h
-            at[2] = t
-            dt = h if k < n_steps - 1 else last_step
-            if jacobi:
-                for st in stages:
-                    for ex in st.exchanges:
-                        mark[1] = ex.code
-                        s = ex.get_real(ex.handle, ex.vrs, ex.n, ex.dest)
-                        if s > 1:
-                            return self._failure(ex.source, s, ex.source.calls[0], t), k
-            for st in stages:
-                if not jacobi:
-                    for ex in st.exchanges:
-                        mark[1] = ex.code
-                        s = ex.get_real(ex.handle, ex.vrs, ex.n, ex.dest)
-                        if s > 1:
-                            return self._failure(ex.source, s, ex.source.calls[0], t), k
-                if st.n_in:
-                    mark[1] = st.set_code
-                    s = st.set_real(st.handle, st.in_vrs, st.n_in, st.in_values)
-                    if s > 1:
-                        return self._failure(st.fmu, s, st.fmu.calls[1], t), k
-                mark[1] = st.step_code
-                s = st.do_step(st.handle, t, dt, 1)
-                if s > 1:  # a Warning is in the FMU's log; the run goes on
-                    return self._failure(st.fmu, s, st.fmu.calls[2], t), k
-            if (k + 1) % every == 0:
-                _record(probes, block, t + dt, mark)
-        return None, k1
+        of each step's start: what a supervisor reports if the process dies in the call. The loop
+        is the plan's calls as straight-line code (`_compile_steps`), once per plan and scheme."""
+        loop = plan.loops.get(scheme)
+        if loop is None:
+            loop = plan.loops[scheme] = self._compile_steps(plan, scheme == "jacobi")
+        return loop(k0, k1, t0, h, n_steps, last_step, every, block, intr, beacon.slots, beacon.reals)
+
+    def _compile_steps(self, plan: "Plan", jacobi: bool) -> Callable:
+        """The macro-step loop of this plan with every handle, address, count and beacon code a literal.
+
+        Generated rather than interpreted because the interpreted loop's attribute loads cost more
+        than the FMI calls of a small system (docs/master.md, "What the master costs"). The text is
+        made here from integers and names of our own only."""
+        env: dict = {"fail": self._failure, "record": _record, "probes": plan.probes,
+                     "INTERRUPTED": ("interrupted", "interrupted by the user (Ctrl-C)")}
+        gets, body = [], []
+        for i, st in enumerate(plan.stages):
+            env[f"F{i}"] = st.fmu
+            for j, ex in enumerate(st.exchanges):
+                env[f"g{i}_{j}"], env[f"S{i}_{j}"] = ex.get_real, ex.source
+                lines = [f"mark[1] = {ex.code}",
+                         f"s = g{i}_{j}({ex.handle}, {ex.vrs}, {ex.n}, {ex.dest})",
+                         f"if s > 1: return fail(S{i}_{j}, s, S{i}_{j}.calls[0], t), k"]
+                (gets if jacobi else body).extend(lines)
+            env[f"s{i}"], env[f"d{i}"] = st.set_real, st.do_step
+            if st.n_in:
+                body += [f"mark[1] = {st.set_code}",
+                         f"s = s{i}({st.handle}, {st.in_vrs}, {st.n_in}, {st.in_values})",
+                         f"if s > 1: return fail(F{i}, s, F{i}.calls[1], t), k"]
+            body += [f"mark[1] = {st.step_code}",
+                     f"s = d{i}({st.handle}, t, dt, 1)",
+                     f"if s > 1: return fail(F{i}, s, F{i}.calls[2], t), k"]  # a Warning is logged; the run goes on
+        lines = ["def steps(k0, k1, t0, h, n_steps, last_step, every, block, intr, mark, at):",
+                 "    for k in range(k0, k1):",
+                 "        if intr.requested:",
+                 "            return INTERRUPTED, k",
+                 "        t = t0 + k * h",
+                 "        at[2] = t",
+                 "        dt = h if k < n_steps - 1 else last_step",
+                 *("        " + line for line in gets + body),
+                 "        if (k + 1) % every == 0:",
+                 "            record(probes, block, t + dt, mark)",
+                 "    return None, k1"]
+        exec("\n".join(lines), env)  # noqa: S102 (integers and our own names only)
+        return env["steps"]
 
     def _failure(self, f: _Loaded, status: int, call: str, t: float) -> tuple[str, str]:
         name = STATUS[status] if 0 <= status < len(STATUS) else str(status)
@@ -739,6 +748,7 @@ class Plan:
     names: list[str]  # 'fmu.var' of each column
     buffers: list  # keeps the buffers alive
     log: list[str] = field(default_factory=list)  # the FMUs' warnings and failures, once the session ends
+    loops: dict[str, Callable] = field(default_factory=dict)  # the compiled macro-step loop by scheme
 
 
 def _record(probes: list[Probe], block: "_Block", t: float, mark) -> None:

@@ -2,8 +2,8 @@
 
 `MetricsStream` is a recording sink: it takes every recorded row as the run goes
 (so the metrics cover every row even when the series kept in memory is thinned)
-and keeps only running sums. `run_metrics` gives the same numbers for a finished
-result's series.
+and keeps only running sums, added left to right, so that the numbers do not depend on how
+the rows were cut into blocks. `run_metrics` gives the same numbers for a finished result's series.
 """
 
 from __future__ import annotations
@@ -15,8 +15,19 @@ import numpy as np
 from ..engine.master import RunResult
 
 
+def running_sum(total: float, terms: np.ndarray) -> float:
+    """total + terms[0] + terms[1] + ..., strictly left to right.
+
+    np.sum adds pairwise in blocks whose bounds depend on the length; the rows arrive in blocks
+    cut by wall-clock time (a flush at least once a second), so that order would make the last
+    bits of an integral depend on the machine's speed. A running sum does not."""
+    if len(terms) == 0:
+        return total
+    return float(np.cumsum(np.concatenate([[total], terms]))[-1])
+
+
 class _Trapezoid:
-    """The trapezoid integral of y(t) over rows given in blocks."""
+    """The trapezoid integral of y(t) over rows given in blocks; the same bits however they are cut."""
 
     def __init__(self) -> None:
         self.total = 0.0
@@ -27,7 +38,7 @@ class _Trapezoid:
             t = np.concatenate([[self._last[0]], t])
             y = np.concatenate([[self._last[1]], y])
         if len(t) > 1:
-            self.total += float(np.trapezoid(y, t))
+            self.total = running_sum(self.total, np.diff(t) * (y[1:] + y[:-1]) / 2.0)
         self._last = (float(t[-1]), float(y[-1]))
 
 
@@ -76,7 +87,7 @@ class _CommandUse:
             self.first = float(u[0])
         self.lo, self.hi = float(np.minimum(self.lo, np.min(u))), float(np.maximum(self.hi, np.max(u)))
         seq = u if self.prev is None else np.concatenate([[self.prev], u])
-        self.variation += float(np.sum(np.abs(np.diff(seq))))
+        self.variation = running_sum(self.variation, np.abs(np.diff(seq)))
         self.prev = float(u[-1])
         self.dev2.add(t, (u - self.first) ** 2)
         self.cut.add(t, (np.abs(u - ua) > 1e-9 * (1.0 + np.abs(u))).astype(float))
