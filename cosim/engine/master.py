@@ -649,7 +649,7 @@ class Master:
         Generated rather than interpreted because the interpreted loop's attribute loads cost more
         than the FMI calls of a small system (docs/master.md, "What the master costs"). The text is
         made here from integers and names of our own only."""
-        env: dict = {"fail": self._failure, "record": _record, "probes": plan.probes,
+        env: dict = {"fail": self._failure,
                      "INTERRUPTED": ("interrupted", "interrupted by the user (Ctrl-C)")}
         gets, body = [], []
         for i, st in enumerate(plan.stages):
@@ -668,7 +668,18 @@ class Master:
             body += [f"mark[1] = {st.step_code}",
                      f"s = d{i}({st.handle}, t, dt, 1)",
                      f"if s > 1: return fail(F{i}, s, F{i}.calls[2], t), k"]  # a Warning is logged; the run goes on
+        # A record (what _record does), inline: one row of every probe's values into the block.
+        rec = ["row = block.row", "base = block.address + row * row_bytes"]
+        for i, p in enumerate(plan.probes):
+            env[f"r{i}"] = p.get_real
+            rec += [f"mark[1] = {p.code}",
+                    f"if r{i}({p.handle}, {p.vrs}, {p.n}, base + {8 * p.col}) > 1: "
+                    f"block.values[row, {p.col}:{p.col + p.n}] = nan"]
+        rec += ["block.times[row] = t + dt", "row += 1", "block.row = row", "block.count[5] = row",
+                "if row == block.size:", "    mark[1] = 0", "    block.flush()"]
+        env["nan"] = math.nan
         lines = ["def steps(k0, k1, t0, h, n_steps, last_step, every, block, intr, mark, at):",
+                 "    row_bytes = 8 * block.width",
                  "    for k in range(k0, k1):",
                  "        if intr.requested:",
                  "            return INTERRUPTED, k",
@@ -677,7 +688,7 @@ class Master:
                  "        dt = h if k < n_steps - 1 else last_step",
                  *("        " + line for line in gets + body),
                  "        if (k + 1) % every == 0:",
-                 "            record(probes, block, t + dt, mark)",
+                 *("            " + line for line in rec),
                  "    return None, k1"]
         exec("\n".join(lines), env)  # noqa: S102 (integers and our own names only)
         return env["steps"]

@@ -11,7 +11,8 @@
     FMUs in this process and supervised in a child process as `hfv-cosim run` hosts them
     (cosim/engine/supervisor.py): what supervision adds to a run.
 The floor is also measured with the master's beacon marks (one store before every FMI call and one
-per step), which is what knowing the call in progress costs.
+per step), which is what knowing the call in progress costs, and with those marks and the get calls
+of a record every 10th step as well: the FMI work the master's runs do, without its checks.
 The system is the scenario's, with the native reference generator; the floor and the master
 are measured again with the pythonfmu reference generator in its place, to show what the native
 one takes off the frame. All run the same FMUs in this process, one after the other.
@@ -24,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..config import catalog
 from ..engine.beacon import Beacon
 from ..engine.interrupt import INTERRUPT
@@ -33,10 +36,12 @@ from .run import prepare
 from .ssp import export_ssp, fmpy_parameter_set
 
 
-def _floor(master, seconds: float, step: float, marks: bool = False) -> float:
-    """µs per step of the unrolled FMI calls of the Gauss-Seidel plan (marks: with the master's beacon stores)."""
+def _floor(master, seconds: float, step: float, marks: bool = False, records: bool = False) -> float:
+    """µs per step of the unrolled FMI calls of the Gauss-Seidel plan (marks: with the master's beacon stores;
+    records: with the get calls of a record every 10th step, into one scratch row)."""
     beacon = Beacon.private()
     with master.session(0.0, seconds, beacon=beacon) as plan:
+        row = np.zeros(max(plan.width, 1))
         env, body = {"mark": beacon.slots, "at": beacon.reals}, []
         if marks:
             body.append("    at[2] = k * h")
@@ -54,6 +59,11 @@ def _floor(master, seconds: float, step: float, marks: bool = False) -> float:
             if marks:
                 body.append(f"    mark[1] = {st.step_code}")
             body.append(f"    d{i}({st.handle}, k * h, h, 1)")
+        if records:
+            body.append("    if (k + 1) % 10 == 0:")
+            for i, p in enumerate(plan.probes):
+                env[f"r{i}"] = p.get_real
+                body.append(f"        r{i}({p.handle}, {p.vrs}, {p.n}, {row.ctypes.data + 8 * p.col})")
         source = "def loop(n, h):\n  for k in range(n):\n" + "\n".join("  " + line for line in body) + "\n"
         exec(source, env)
         n = int(round(seconds / step))
@@ -131,6 +141,7 @@ def measure(scenario: str = "nominal", controller: str | None = None, seconds: f
         contenders = {
             "(a) floor: bare FMI calls": lambda: _floor(master, seconds, step),
             "(a) floor + beacon marks": lambda: _floor(master, seconds, step, marks=True),
+            "(a) floor + marks + record calls": lambda: _floor(master, seconds, step, marks=True, records=True),
             "(b) hfv-cosim master, Gauss-Seidel": lambda: _ours(master, seconds, step, "gauss-seidel"),
             "(b) hfv-cosim master, Jacobi": lambda: _ours(master, seconds, step, "jacobi"),
             "(b) ... Gauss-Seidel, streaming result.csv": lambda: _ours(master, seconds, step, "gauss-seidel",
