@@ -2,13 +2,19 @@
 
     python benchmarks/bench_controllers.py [--seconds 5]
 
-Prints µs per step and what is left of a 1 kHz frame (1000 µs).
+Prints µs per step, the FMU step as a multiple of its law, and what is left of a 1 kHz frame
+(1000 µs). The first row is an FMU with the same variables and nothing behind them
+(benchmarks/fmus/hfv_empty_slave.py): pythonfmu's own share of every FMU step.
 """
 
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -56,7 +62,24 @@ def law_alone(name: str) -> float:
 def through_fmu(name: str) -> float:
     """setReal of the contract inputs, doStep, getReal of the commands, raw ctypes, preallocated."""
     sc, master = prepare("nominal", controller=name)
-    f = master.fmus["controller"]
+    return _step_through(master, master.fmus["controller"])
+
+
+def empty_fmu_step() -> float:
+    """The same calls on EmptySlave.fmu, built here with pythonfmu (in a fresh interpreter, as ours are)."""
+    from cosim.engine.master import Component, Master, System
+
+    with tempfile.TemporaryDirectory(prefix="hfv-bench-empty-") as tmp:
+        script = Path(__file__).parent / "fmus" / "hfv_empty_slave.py"
+        subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "--dest", tmp],
+                       check=True, capture_output=True)
+        master = Master(System(components=[Component("controller", str(Path(tmp) / "EmptySlave.fmu"), {})],
+                               connections=[], order=["controller"], record=[], optional_record=[],
+                               source="the empty slave"))
+        return _step_through(master, master.fmus["controller"])
+
+
+def _step_through(master, f) -> float:
     with master.session(0.0, 1e9):
         in_vr = np.array([f.vars[n].valueReference for n in CONTRACT_INPUTS], dtype=np.uint32)
         in_val = np.array([SAMPLE[n] for n in CONTRACT_INPUTS])
@@ -89,12 +112,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     args = ap.parse_args()
-    print(f"{'controller':<15} {'law alone':>10} {'FMU step':>10} {'master step':>12} {'frame left @1kHz':>17}")
+    print(f"{'controller':<15} {'law alone':>10} {'FMU step':>10} {'x law':>6} {'master step':>12} "
+          f"{'frame left @1kHz':>17}")
+    empty = empty_fmu_step()
+    print(f"{'(empty FMU)':<15} {'':>10} {empty:8.2f}us {'':>6} {'':>12} {100 * (1 - empty / 1000):15.1f}%",
+          flush=True)
     for name in ("sacd", "sacd-improved", "nbc", "lqr"):
         a, b, c = law_alone(name), through_fmu(name), in_master(name, args.seconds)
-        print(f"{name:<15} {a:8.2f}us {b:8.2f}us {c:10.2f}us {100 * (1 - b / 1000):15.1f}%", flush=True)
+        print(f"{name:<15} {a:8.2f}us {b:8.2f}us {b / a:6.2f} {c:10.2f}us {100 * (1 - b / 1000):15.1f}%",
+              flush=True)
     print("(FMU step: setReal of the 10 contract inputs, doStep, getReal of Phi and delta_e; master step: the "
-          "whole nominal system, plant and reference included)")
+          "whole nominal system, plant and reference included; the empty FMU: pythonfmu's own share of an FMU "
+          "step, the floor of x law)")
 
 
 if __name__ == "__main__":
