@@ -85,7 +85,9 @@ class GridRuleBase:
             m = [f"m{i}_{j}" for j in range(len(centres))]
             for dj, c in zip(d, centres):
                 lines.append(f"    {dj} = (x{i} - {c!r}) * (x{i} - {c!r})")
-            lines.append(f"    d0 = {d[0]}" if len(d) == 1 else f"    d0 = min({', '.join(d)})")
+            lines.append(f"    d0 = {d[0]}")
+            for dj in d[1:]:  # min() as it runs: a later item replaces the least so far only if smaller
+                lines.append(f"    d0 = {dj} if {dj} < d0 else d0")
             for dj, mj in zip(d, m):
                 lines.append(f"    {mj} = exp((d0 - {dj}) * {inv2s2!r})")
             lines.append(f"    s1 = 0.0 + {' + '.join(m)}")

@@ -27,6 +27,7 @@ A child started as a new program (a campaign's run) is watched the same way
 from __future__ import annotations
 
 import ctypes
+import gc
 import faulthandler
 import math
 import os
@@ -212,6 +213,9 @@ class Supervised:
         # SIGINT waits while the child is made: a Ctrl-C then reaches the parent's flag or the child's new one,
         # never the handler the child inherits and replaces.
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        # The objects alive now go to a permanent generation, so that the child's garbage collector never
+        # writes to them: every page it touched would be copied (copy-on-write), 0.1 s in a big process.
+        gc.freeze()
         try:
             pid = os.fork()
             if pid == 0:  # the child
@@ -229,6 +233,7 @@ class Supervised:
             except OSError:
                 pass  # the child did it first, or is gone already
         finally:
+            gc.unfreeze()  # in this process; the child keeps them frozen
             signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         self._watch_interrupt()
         return self
