@@ -90,13 +90,19 @@ def test_an_unknown_variant_is_refused_at_initialization(sacd_fmu):
     assert any("variant = 'best' is not one of paper, improved" in r.message for r in s.log.records)
 
 
-def test_saved_state_holds_the_hidden_law_state(sacd_fmu):
-    s = Slave(sacd_fmu, "sacd-state")
+def stepped_off_trim(fmu, name: str, steps: int = 10) -> Slave:
+    """A SACD FMU initialized, set 1 ft/s and 2 ft off trim and stepped `steps` frames of 1 ms."""
+    s = Slave(fmu, name)
     s.fmu.exitInitializationMode()
     s.set(**AT_TRIM)
     s.set(V=7699.0, h=85002.0)
-    for k in range(10):
+    for k in range(steps):
         s.fmu.doStep(k * 1e-3, 1e-3)
+    return s
+
+
+def test_saved_state_holds_the_hidden_law_state(sacd_fmu):
+    s = stepped_off_trim(sacd_fmu, "sacd-state")
     state = s.fmu.getFMUstate()
     for k in range(10, 30):
         s.fmu.doStep(k * 1e-3, 1e-3)
@@ -203,12 +209,7 @@ def test_a_non_positive_velocity_discards_with_a_reason(sacd_fmu):
 
 def test_the_restored_state_gives_back_the_internals_of_its_moment(sacd_fmu):
     # Internals are read from the law when asked; after a restore they are those saved, not the latest.
-    s = Slave(sacd_fmu, "sacd-internals")
-    s.fmu.exitInitializationMode()
-    s.set(**AT_TRIM)
-    s.set(V=7699.0, h=85002.0)
-    for k in range(10):
-        s.fmu.doStep(k * 1e-3, 1e-3)
+    s = stepped_off_trim(sacd_fmu, "sacd-internals")
     names = ("Phi_s", "Phi_opt", "delta_s", "delta_opt", "AV", "AZ1", "AZ2", "AZ3", "phiV", "phig", "phiQ",
              "gamma_d", "theta_d", "Q_d")
     saved, state = s.get(*names), s.fmu.getFMUstate()
