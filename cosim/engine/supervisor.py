@@ -364,7 +364,9 @@ class Supervised:
                     stopping = Ending("out of memory", f"{self.what} used {own / 1024:.0f} MB of its own, more than "
                                       f"its limit of {self.limits.max_memory_mb:g} MB{self._grew(growth)}",
                                       self.beacon.read())
-                    stopping.python_frame = innermost_frame(self._dump(wait=0.05))  # memory grows meanwhile
+                    # Memory may grow while the dump is awaited; on a loaded machine the child can need more
+                    # than 50 ms to be scheduled at all (the wait ends as soon as the dump begins).
+                    stopping.python_frame = innermost_frame(self._dump(wait=0.25))
                     self.kill()
                 elif stopping is None and now > deadline:
                     stopping = Ending("timeout", f"no end within the time limit of {self.limits.timeout:g} s",
@@ -425,9 +427,19 @@ class Supervised:
         before = path.stat().st_size if path.exists() else 0
         self._signal(signal.SIGUSR1)
         end = time.monotonic() + wait
-        while time.monotonic() < end and (path.stat().st_size if path.exists() else 0) == before:
+
+        def size() -> int:
+            return path.stat().st_size if path.exists() else 0
+
+        while time.monotonic() < end and size() == before:
             time.sleep(0.002)
-        time.sleep(0.005)  # it has begun: the rest of a dump takes microseconds
+        # Begun. A dump is a few write() calls, but on a loaded machine the child may be preempted between
+        # them (the thread it was stopped in can come last): read once the file has stopped growing for 20 ms.
+        last, still = size(), time.monotonic()
+        while time.monotonic() < end and time.monotonic() - still < 0.02:
+            time.sleep(0.002)
+            if size() != last:
+                last, still = size(), time.monotonic()
         try:
             with open(path, "rb") as f:
                 f.seek(before)
