@@ -244,7 +244,9 @@ def release_at_exit(resources: str | None, model_identifier: str) -> None:
     import ctypes  # only here: the per-step path needs none of it
 
     try:
-        lib = ctypes.CDLL(binary, mode=os.RTLD_NOLOAD | os.RTLD_NOW)
+        # RTLD_NODELETE: the binary stays mapped until exit whatever dlclose follows, so the handler's
+        # address stays valid (pythonfmu's binary is non-deletable anyway, by its STB_GNU_UNIQUE symbols).
+        lib = ctypes.CDLL(binary, mode=os.RTLD_NOLOAD | os.RTLD_NOW | os.RTLD_NODELETE)
         release = ctypes.cast(lib.finalizePythonInterpreter, ctypes.c_void_p).value
     except (OSError, AttributeError):
         return  # not loaded from there, or not pythonfmu's binary: nothing of ours to order
