@@ -54,7 +54,9 @@ class GridRuleBase:
     def __init__(self, axes: list[Axis]):
         self.axes = list(axes)
         self._terms = [(tuple(a.centres()), 1.0 / (2.0 * a.sigma() ** 2)) for a in self.axes]
-        self.wtw = self._compile()
+        finite = all(math.isfinite(v) for centres, k in self._terms for v in (*centres, k))
+        # Constants go into the text by repr; a non-finite one (absurd axes) would not: keep the loop then.
+        self.wtw = self._compile() if finite else self.wtw_reference
 
     @property
     def rules(self) -> int:

@@ -1,7 +1,7 @@
 """Session fixtures: the real plant FMU, built once from this checkout.
 
-The suite runs on every core (pytest-xdist, `-n auto` in pyproject.toml). What is expensive to make
-(the FMUs, the misbehaving fixtures, the shared nominal runs) is made once per test run by the
+The suite runs on every core (pytest-xdist: `-n auto` in the README's test command and .ci/run).
+What is expensive to make (the FMUs, the misbehaving fixtures, the shared nominal runs) is made once per test run by the
 first worker that asks, under a file lock, and shared read-only with the others (`shared_dir`).
 """
 

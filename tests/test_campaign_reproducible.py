@@ -49,7 +49,8 @@ def made_with() -> dict:
                 flags = set(line.split(":", 1)[1].split())
                 break
     return {"machine": platform.machine(), "cpu_flags": sorted(flags & {"fma", "avx2", "avx512f", "sse4_2"}),
-            "libc": list(platform.libc_ver()), "numpy": np.__version__}
+            "libc": list(platform.libc_ver()), "numpy": np.__version__,
+            "python": platform.python_version()}  # sum() compensates its rounding from Python 3.12 on
 
 
 def close(a: str, b: str) -> bool:

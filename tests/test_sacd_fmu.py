@@ -244,3 +244,17 @@ def test_a_value_reference_that_is_not_a_real_is_refused(sacd_fmu):
         with pytest.raises(Exception, match="status 4"):
             s.fmu.getReal([variant]) if call == "getReal" else s.fmu.setReal([variant], [1.0])
         assert any("valueReference=" in r.message and "is not of type Real" in r.message for r in s.log.records)
+
+
+def test_a_saved_state_restores_the_same_way_twice(sacd_fmu):
+    s = stepped_off_trim(sacd_fmu, "sacd-twice")
+    state = s.fmu.getFMUstate()
+    names = ("Phi", "delta_e", "AV", "Phi_s", "theta_d")
+    runs = []
+    for _ in range(2):
+        s.fmu.setFMUstate(state)
+        restored = s.get(*names)
+        for k in range(10, 30):
+            s.fmu.doStep(k * 1e-3, 1e-3)
+        runs.append((restored, s.get(*names)))
+    assert runs[0] == runs[1]

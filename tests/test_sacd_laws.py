@@ -194,3 +194,8 @@ def test_weight_rates_add_left_to_right(v):
                + ((q[0] * e[0] * e[0] + q[1] * e[1] * e[1]) + q[2] * e[2] * e[2])
                + ((r[0] * u[0] * u[0] + r[1] * u[1] * u[1]) + r[2] * u[2] * u[2]))
     assert critic.weight_rates(0.5, q, r, A, e, u, lam) == [-0.5 * s * bracket for s in sigma]
+
+
+def test_a_grid_whose_constants_are_not_finite_keeps_the_loop():
+    rules = GridRuleBase([Axis(0.0, 1e-154, 3, 1e-2)])  # 1 / (2 sigma^2) overflows
+    assert math.isnan(rules.wtw([0.5])) and math.isnan(rules.wtw_reference([0.5]))

@@ -126,8 +126,8 @@ class LawSlave(Fmi2Slave):
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """Set Real variables; the importer's list of all inputs in order is one list assignment."""
-        if vrs == self._in_vrs:
-            self._in = values  # pythonfmu builds a fresh list of floats for every call
+        if vrs == self._in_vrs and len(values) == len(vrs):
+            self._in = [*values]  # our own list, whatever the caller keeps or passed
             return
         writers = self._writers
         for vr, value in zip(vrs, values):
@@ -139,7 +139,7 @@ class LawSlave(Fmi2Slave):
     def get_real(self, vrs: list[int]) -> list[float]:
         """Get Real variables; a list of value references seen before reuses its compiled reader."""
         if vrs == self._out_vrs:
-            return self._out
+            return self._out[:]  # a copy: a caller that keeps or edits it cannot reach the outputs
         key = tuple(vrs)
         get = self._getters.get(key)
         if get is None:
@@ -180,6 +180,7 @@ class LawSlave(Fmi2Slave):
             self.log(str(exc), Fmi2Status.error)
             raise
         self._out = [float(v) for v in self.initial_outputs()]
+        self._frozen = None  # internals come from this new law now
         # The law's own step when step_law is not overridden: one Python call less per step.
         self._law_step = self.law.step if type(self).step_law is LawSlave.step_law else None
 
@@ -214,6 +215,7 @@ class LawSlave(Fmi2Slave):
         return state
 
     def _set_fmu_state(self, state):
+        state = dict(state)  # pythonfmu passes the saved state itself, to every restore of it: leave it whole
         law_state = state.pop("_law_state", None)
         frozen = {name: state.pop(name) for name in self.internals if name in state}
         super()._set_fmu_state(state)
