@@ -511,22 +511,21 @@ _FRAME = re.compile(r'^\s*File "(?P<file>[^"]+)", line (?P<line>\d+) in (?P<func
 
 
 def innermost_frame(dump: str) -> str | None:
-    """From a faulthandler dump, where an FMU's Python code was: the innermost frame of the current (or first)
-    thread in an FMU's resources ('crashy.py:41 in do_step'); None when no FMU's Python code was running."""
-    block = dump
-    marker = dump.rfind("Current thread")
-    if marker < 0:
-        marker = dump.rfind("Thread 0x")
-    if marker >= 0:
-        block = dump[marker:]
-    frames = [m for m in _FRAME.finditer(block)]
-    if not frames:
-        return None
-    mine = [m for m in frames if "/resources/" in m["file"]]  # an FMU's Python code lives in its resources
-    if not mine:
-        return None  # the master's or a library's own code: the fault was in native code, or not in an FMU
-    m = mine[0]
-    return f"{Path(m['file']).name}:{m['line']} in {m['func']}"
+    """From a faulthandler dump, where an FMU's Python code was: the innermost frame in an FMU's resources
+    ('crashy.py:41 in do_step') of the current thread, else of the latest other thread that has one; None
+    when no FMU's Python code was running.
+
+    The current thread is the one the signal reached, which need not be the one in the FMU: a process
+    signal goes to any thread that does not block it."""
+    blocks = re.split(r"(?m)^(?=(?:Current thread|Thread) 0x)", dump)
+    current = [i for i, b in enumerate(blocks) if b.startswith("Current thread")]
+    order = current[-1:] + [i for i in reversed(range(len(blocks))) if i not in current[-1:]]
+    for i in order:
+        mine = [m for m in _FRAME.finditer(blocks[i]) if "/resources/" in m["file"]]  # an FMU's code is there
+        if mine:
+            m = mine[0]
+            return f"{Path(m['file']).name}:{m['line']} in {m['func']}"
+    return None  # the master's or a library's own code: the fault was in native code, or not in an FMU
 
 
 def _flush_c_stdio() -> None:
