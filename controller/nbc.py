@@ -46,6 +46,7 @@ class NbcLaw:
         self.started = False
         self.gamma_d = self.theta_c = self.Q_c = 0.0
         self._dt = math.nan  # the frame the cached decays belong to
+        self._norms = None  # (the weights they are of, the norms)
 
     def step(self, dt, V, h, gamma, theta, Q, V_ref, V_ref_dot, h_ref, h_ref_dot, h_ref_ddot):
         """Commands (Phi, delta_e) from the sample at the start of a frame of length dt."""
@@ -116,12 +117,16 @@ class NbcLaw:
             self.xi_V = self.xi_V * da + (phi_applied - phi) / la * (1.0 - da)
             self.xi_Q = self.xi_Q * da + (de_applied - delta) / p.delta_e_sign / la * (1.0 - da)
         # W' = Gamma (S e - sigma W) per network, exact over the frame with S e held.
+        self._norms = None
         self.W *= self._w_decay
         self.W += np.outer(np.array([e_V, e_g, e_Q]) * self._w_gain, S)
 
     def weight_norms(self) -> tuple[float, float, float]:
-        """||W|| of the velocity, flight-path and pitch-rate networks."""
-        return tuple(float(v) for v in np.linalg.norm(self.W, axis=1))
+        """||W|| of the velocity, flight-path and pitch-rate networks (computed once per weight update: a
+        recorder reads the three one by one)."""
+        if self._norms is None or self._norms[0] is not self.W:
+            self._norms = (self.W, tuple(float(v) for v in np.linalg.norm(self.W, axis=1)))
+        return self._norms[1]
 
     def state(self) -> list:
         return [float(self.started), *(getattr(self, n) for n in SCALARS), self.W.tolist()]

@@ -27,8 +27,8 @@ import numpy as np
 
 from .config import catalog
 from .config.scenario import load_scenario
-from .engine.master import ConfigError, RunResult
-from .engine.supervisor import DEFAULT_MAX_MEMORY_MB, Limits
+from .engine.master import SCHEMES, ConfigError, RunResult
+from .engine.supervisor import DEFAULT_MAX_MEMORY_MB, MIN_MEMORY_MB, Limits
 from .jobs import compare as compare_job
 from .jobs import margins as margins_job
 from .jobs.run import run_scenario
@@ -70,6 +70,15 @@ def _positive(name: str, value, integer: bool = False, low: float = 0.0, strict:
     if value < low or (strict and value == low):
         raise InputError(f"{name}: must be {'>' if strict else '>='} {low:g}, got {value!r}")
     return value
+
+
+def _run_options(timeout, max_memory_mb, scheme, **positive) -> None:
+    """The checks every job's options share: the limits, the scheme, and positive numbers by name."""
+    for name, value in dict(positive, timeout=timeout).items():
+        _positive(name, value)
+    _positive("max_memory_mb", max_memory_mb, low=MIN_MEMORY_MB, strict=False)
+    if scheme is not None and scheme not in SCHEMES:
+        raise InputError(f"scheme: must be {' or '.join(SCHEMES)}, got {scheme!r}")
 
 
 def _overrides(parameters: dict | None) -> dict[str, dict]:
@@ -116,12 +125,8 @@ def simulate(scenario: str = "nominal", controller: str | None = None, stop_time
     recorded. parameters: {'controller.kh1': 35, ...}, as `--set`; out_dir: keep result.csv, metrics.json
     (and, with figures=True, the figures) there; without it the files go to a temporary folder. The FMUs
     are built on first use into build_dir ($HFV_COSIM_BUILD_DIR, else ./build/fmus)."""
-    for name, value in (("stop_time", stop_time), ("step", step), ("timeout", timeout)):
-        _positive(name, value)
+    _run_options(timeout, max_memory_mb, scheme, stop_time=stop_time, step=step)
     _positive("record_every", record_every, integer=True, low=1, strict=False)
-    _positive("max_memory_mb", max_memory_mb, low=64, strict=False)
-    if scheme is not None and scheme not in ("gauss-seidel", "jacobi"):
-        raise InputError(f"scheme: must be gauss-seidel or jacobi, got {scheme!r}")
     if out_dir is not None and not str(out_dir).strip():
         raise InputError("out_dir is empty: give the folder to write to, or None")
     if figures and out_dir is None:
@@ -204,12 +209,8 @@ def compare(scenario: str = "nominal", controllers: list[str] = ("sacd", "nbc", 
             build_dir: Path | str | None = None) -> list[dict]:
     """Run every controller on the scenario, each in its own process, as `hfv-cosim compare` does; the rows of
     comparison.csv as dicts (each with 'status' and 'reason'). out_dir: keep the comparison there."""
-    for name, value in (("stop_time", stop_time), ("step", step), ("timeout", timeout)):
-        _positive(name, value)
+    _run_options(timeout, max_memory_mb, scheme, stop_time=stop_time, step=step)
     _positive("jobs", jobs, integer=True, low=1, strict=False)
-    _positive("max_memory_mb", max_memory_mb, low=64, strict=False)
-    if scheme is not None and scheme not in ("gauss-seidel", "jacobi"):
-        raise InputError(f"scheme: must be gauss-seidel or jacobi, got {scheme!r}")
     if isinstance(controllers, str):
         controllers = [c.strip() for c in controllers.split(",") if c.strip()]
     build_dir = build_dir or catalog.default_build_dir()
@@ -228,18 +229,13 @@ def margins(controller: str = "lqr", scenario: str = "small-step", channels: tup
             build_dir: Path | str | None = None, **search) -> dict:
     """Gain and delay margins, loop by loop, as `hfv-cosim margins` finds them: margins.json's content.
     search: tol_db, tol_ms, max_gain_db, max_delay_ms, step, scheme, linear, overrides (as find_margins)."""
-    _positive("stop_time", stop_time)
-    _positive("timeout", timeout)
     _positive("workers", workers, integer=True, low=1, strict=False)
-    _positive("max_memory_mb", max_memory_mb, low=64, strict=False)
     known = {"tol_db", "tol_ms", "max_gain_db", "max_delay_ms", "step", "scheme", "linear", "overrides", "criterion"}
     unknown = sorted(set(search) - known)
     if unknown:
         raise InputError(f"margins: no argument {unknown[0]!r} (the search takes {', '.join(sorted(known))})")
-    for name in ("tol_db", "tol_ms", "max_gain_db", "max_delay_ms", "step"):
-        _positive(name, search.get(name))
-    if search.get("scheme") not in (None, "gauss-seidel", "jacobi"):
-        raise InputError(f"scheme: must be gauss-seidel or jacobi, got {search['scheme']!r}")
+    _run_options(timeout, max_memory_mb, search.get("scheme"), stop_time=stop_time,
+                 **{name: search.get(name) for name in ("tol_db", "tol_ms", "max_gain_db", "max_delay_ms", "step")})
     build_dir = build_dir or catalog.default_build_dir()
     with tempfile.TemporaryDirectory(prefix="hfv-cosim-api-") as tmp:
         folder = Path(out_dir) if out_dir is not None else Path(tmp)

@@ -24,7 +24,7 @@ from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER, 
 from .config.scenario import EXAMPLES, PROJECT_SCENARIOS, is_scenario, load_scenario, load_system, scenario_dirs
 from .engine.interrupt import INTERRUPT, Interrupted
 from .engine.master import ConfigError
-from .engine.supervisor import DEFAULT_MAX_MEMORY_MB, DIED, Limits
+from .engine.supervisor import DEFAULT_MAX_MEMORY_MB, DIED, MIN_MEMORY_MB, Limits
 from .jobs.bench import main as bench_main
 from .jobs.campaign import run_campaign, tls_security
 from .jobs.compare import compare
@@ -77,7 +77,7 @@ def _number(kind: type, low: float | None = None, strict: bool = False, high: fl
 POSITIVE = _number(float, 0.0, strict=True)
 NON_NEGATIVE = _number(float, 0.0)
 POSITIVE_INT = _number(int, 1)
-MEMORY_MB = _number(float, 64.0)  # below it the simulation process alone (about 40 MB) would pass the limit
+MEMORY_MB = _number(float, MIN_MEMORY_MB)
 NON_NEGATIVE_INT = _number(int, 0)
 
 

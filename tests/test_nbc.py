@@ -86,6 +86,19 @@ def test_state_round_trip_reproduces_the_trajectory():
     assert [law.step(1e-3, *sample(V=7701.0)) for _ in range(10)] == first
 
 
+def test_weight_norms_follow_every_update_and_restore():
+    law = NbcLaw(NbcParameters())
+    for k in range(5):
+        law.step(1e-3, *sample(V=7700.0 + 0.3 * k))
+    saved, then = law.state(), law.weight_norms()
+    assert then == tuple(float(v) for v in np.linalg.norm(law.W, axis=1)) and law.weight_norms() == then
+    law.step(1e-3, *sample(V=7702.0))
+    assert law.weight_norms() != then
+    assert law.weight_norms() == tuple(float(v) for v in np.linalg.norm(law.W, axis=1))
+    law.set_state(saved)
+    assert law.weight_norms() == then
+
+
 @pytest.mark.parametrize("name, value", [("gamma_V", 0.0), ("sigma_Q", -1.0), ("c_aux", 0.0), ("aux", 2),
                                          ("kV1", -10.0)])
 def test_invalid_parameters_are_refused(name, value):

@@ -398,3 +398,16 @@ def test_a_second_ctrl_c_keeps_every_row_of_a_hung_run(faults, scratch):
     assert m["status"] == "interrupted" and "while controller in fmi2DoStep from t = 0.2 s" in m["reason"]
     data = np.loadtxt(cwd / "out" / "result.csv", delimiter=",", skiprows=1, ndmin=2)
     assert len(data) == 21 and data[-1, 0] == pytest.approx(0.2)
+
+
+def test_the_python_frame_comes_from_the_thread_in_the_fmu_not_only_the_one_signalled():
+    from cosim.engine.supervisor import innermost_frame
+
+    fmu = '  File "/tmp/u/resources/leaky.py", line 66 in do_step\n'
+    other = '  File "/usr/lib/python3.11/threading.py", line 320 in wait\n'
+    # The signal reached a helper thread; the FMU's code runs in the main thread, dumped before it.
+    dump = f"Thread 0x00007f01 (most recent call first):\n{fmu}\nCurrent thread 0x00007f02 (most recent call first):\n{other}"
+    assert innermost_frame(dump) == "leaky.py:66 in do_step"
+    assert innermost_frame(f"Current thread 0x00007f02 (most recent call first):\n{fmu}Thread 0x1:\n{other}") \
+        == "leaky.py:66 in do_step"
+    assert innermost_frame(f"Current thread 0x00007f02 (most recent call first):\n{other}") is None

@@ -50,6 +50,7 @@ from .interrupt import Interrupt
 
 DIED = ("crashed", "timeout", "out of memory")  # the statuses of a process that did not end by itself
 DEFAULT_MAX_MEMORY_MB = 4096.0  # resident memory a simulation process may use unless told otherwise
+MIN_MEMORY_MB = 64.0  # the least limit accepted: the simulation process alone (about 40 MB) would pass less
 POLL_SECONDS = 0.01  # how often the parent looks at the child's exit, memory and clock
 GRACE_SECONDS = 2.0  # after its time is up, how long a child has to stop at its next communication point
 TRACEBACK = "traceback.txt"
