@@ -28,6 +28,7 @@ import numpy as np
 from .config import catalog
 from .config.scenario import load_scenario
 from .engine.master import SCHEMES, ConfigError, RunResult
+from .engine.pacing import MAX_FACTOR as REALTIME_MAX
 from .engine.supervisor import DEFAULT_MAX_MEMORY_MB, MIN_MEMORY_MB, Limits
 from .jobs import compare as compare_job
 from .jobs import margins as margins_job
@@ -120,13 +121,18 @@ def simulate(scenario: str = "nominal", controller: str | None = None, stop_time
              step: float | None = None, scheme: str | None = None, parameters: dict | None = None,
              plant: str | None = None, record_every: int | None = None, out_dir: Path | str | None = None,
              figures: bool = False, timeout: float | None = None, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
-             build_dir: Path | str | None = None) -> Simulation:
+             build_dir: Path | str | None = None, realtime: float | None = None) -> Simulation:
     """Run a scenario as `hfv-cosim run` does (the FMUs in a supervised child process) and return what it
     recorded. parameters: {'controller.kh1': 35, ...}, as `--set`; out_dir: keep result.csv, metrics.json
     (and, with figures=True, the figures) there; without it the files go to a temporary folder. The FMUs
-    are built on first use into build_dir ($HFV_COSIM_BUILD_DIR, else ./build/fmus)."""
+    are built on first use into build_dir ($HFV_COSIM_BUILD_DIR, else ./build/fmus). realtime: pace the run
+    to the wall clock, this many wall seconds per simulated second, as `--realtime` (the metrics then hold
+    `realtime`); every run's metrics hold each FMU's `step_timing`."""
     _run_options(timeout, max_memory_mb, scheme, stop_time=stop_time, step=step)
     _positive("record_every", record_every, integer=True, low=1, strict=False)
+    _positive("realtime", realtime)
+    if realtime is not None and realtime > REALTIME_MAX:
+        raise InputError(f"realtime: must be <= {REALTIME_MAX:g}, got {realtime!r}")
     if out_dir is not None and not str(out_dir).strip():
         raise InputError("out_dir is empty: give the folder to write to, or None")
     if figures and out_dir is None:
@@ -142,10 +148,10 @@ def simulate(scenario: str = "nominal", controller: str | None = None, stop_time
             # `hfv-cosim run` in a fresh interpreter, its files read back.
             return _simulate_in_a_new_interpreter(scenario, controller, stop_time, step, scheme, overrides, plant,
                                                   record_every, folder, figures, timeout, max_memory_mb, build_dir,
-                                                  keep=out_dir is not None)
+                                                  keep=out_dir is not None, realtime=realtime)
         out = run_scenario(scenario, folder, controller=controller, step=step, scheme=scheme, stop_time=stop_time,
                            build_dir=build_dir, figures=figures, record_every=record_every, overrides=overrides,
-                           overrides_source="parameters", plant=plant, limits=limits)
+                           overrides_source="parameters", plant=plant, limits=limits, realtime=realtime)
         result = _recorded(folder / "result.csv", out.result)
     return Simulation(result, out.metrics, out.result.status, out.result.reason,
                       list(out.files) if out_dir is not None else [])
@@ -171,12 +177,13 @@ def _set_option(fmu: str, var: str, value) -> str:
 
 
 def _simulate_in_a_new_interpreter(scenario, controller, stop_time, step, scheme, overrides, plant, record_every,
-                                   folder: Path, figures, timeout, max_memory_mb, build_dir, keep: bool) -> Simulation:
+                                   folder: Path, figures, timeout, max_memory_mb, build_dir, keep: bool,
+                                   realtime: float | None = None) -> Simulation:
     argv = [sys.executable, "-m", "cosim.cli", "run", "--scenario", str(scenario), "--out", str(folder),
             "--build-dir", str(build_dir), "--max-memory", repr(float(max_memory_mb))]
     for flag, value in (("--controller", controller), ("--stop-time", stop_time), ("--step", step),
                         ("--scheme", scheme), ("--record-every", record_every), ("--plant", plant),
-                        ("--timeout", timeout)):
+                        ("--timeout", timeout), ("--realtime", realtime)):
         if value is not None:
             argv += [flag, str(value)]
     for fmu, values in overrides.items():

@@ -24,12 +24,13 @@ from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER, 
 from .config.scenario import EXAMPLES, PROJECT_SCENARIOS, is_scenario, load_scenario, load_system, scenario_dirs
 from .engine.interrupt import INTERRUPT, Interrupted
 from .engine.master import ConfigError
+from .engine.pacing import MAX_FACTOR
 from .engine.supervisor import DEFAULT_MAX_MEMORY_MB, DIED, MIN_MEMORY_MB, Limits
 from .jobs.bench import main as bench_main
 from .jobs.campaign import run_campaign, tls_security
 from .jobs.compare import compare
 from .jobs.contract_check import smoke_violations, violations
-from .jobs.gate import Case, cases, write_junit
+from .jobs.gate import Case, cases, step_cases, write_junit
 from .jobs.margins import CHANNELS, check_margins, find_margins, margin_case_names
 from .jobs.run import prepare, run_scenario
 from .jobs.ssp import README, export_ssp
@@ -79,6 +80,7 @@ NON_NEGATIVE = _number(float, 0.0)
 POSITIVE_INT = _number(int, 1)
 MEMORY_MB = _number(float, MIN_MEMORY_MB)
 NON_NEGATIVE_INT = _number(int, 0)
+REALTIME_FACTOR = _number(float, 0.0, strict=True, high=MAX_FACTOR)
 
 
 def _parse_params(items: list[str]) -> dict[str, float]:
@@ -184,8 +186,26 @@ def _summary(out) -> str:
              ("us_per_step", m["us_per_step"]), ("real_time_factor", m["real_time_factor"])]
     for key, value in rows:
         lines.append(f"  {key:<22} {value:>14.6g}" if isinstance(value, (int, float)) else f"  {key:<22} {value!s:>14}")
+    lines += _timing_lines(m)
     lines.append("  files: " + ", ".join(str(f) for f in out.files))
     return "\n".join(lines)
+
+
+def _timing_lines(m: dict) -> list[str]:
+    """Each FMU's doStep p50/p99/max, and a paced run's lateness and overruns, for the run's summary."""
+    timing = m.get("step_timing") or {}
+    lines = [f"  {'doStep [µs]':<22} {'p50':>9} {'p99':>9} {'max':>9}  at t [s]"] if timing else []
+    for fmu, channels in timing.items():
+        s = channels["doStep"]
+        lines.append(f"  {fmu:<22} {s['p50_us']:9.3g} {s['p99_us']:9.3g} {s['max_us']:9.3g}  {s['max_at']:.6g}")
+    rt = m.get("realtime")
+    if rt:
+        late = rt["lateness"]
+        lines.append(f"  real time x{rt['factor']:g}: frame lateness p50 {late['p50_us']:.3g} µs, p99 "
+                     f"{late['p99_us']:.3g} µs, max {late['max_us']:.3g} µs; {rt['overruns']} of {rt['frames']} "
+                     f"frames overran (longest run {rt['longest_overrun_run']}); wall {rt['wall_s']:.4g} s for "
+                     f"{rt['target_wall_s']:.4g} s ({100 * rt['wall_error']:+.2f} %)")
+    return lines
 
 
 def _limits(args: argparse.Namespace) -> Limits:
@@ -209,7 +229,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                            scheme=args.scheme, stop_time=args.stop_time, build_dir=args.build_dir,
                            figures=not args.no_figures, progress=bar, record_every=args.record_every,
                            overrides=_parse_sets(args.set), overrides_source="--set", plant=args.plant,
-                           limits=_limits(args))
+                           limits=_limits(args), realtime=args.realtime, step_times=args.step_times)
     finally:
         bar.close()
     print(_summary(out))
@@ -314,24 +334,41 @@ def cmd_gate(args: argparse.Namespace) -> int:
             bounds[name] = float(value)
         except ValueError:
             raise CliError(f"--max-err expects NAME=NUMBER, got '{item}'") from None
+    step_bounds = {}
+    for item in args.max_step_us or []:
+        name, sep, value = item.partition("=")
+        try:
+            step_bounds[name.strip()] = float(value)
+        except ValueError:
+            raise CliError(f"--max-step-us expects NAME=MICROSECONDS, e.g. controller=500, got '{item}'") from None
+        if not sep or not name.strip() or not (math.isfinite(step_bounds[name.strip()])
+                                               and step_bounds[name.strip()] > 0):
+            raise CliError(f"--max-step-us expects NAME=MICROSECONDS with a positive number, got '{item}'")
+    if args.max_step_includes_max and not step_bounds:
+        raise CliError("--max-step-includes-max needs at least one --max-step-us NAME=X")
     margins = args.min_gain_margin_db is not None or args.min_delay_margin_ms is not None
-    if not bounds and not margins:
+    if not bounds and not margins and not step_bounds:
         raise CliError("gate needs at least one bound (--max-V-err, --max-h-err, --max-err NAME=X, "
-                       "--min-gain-margin-db or --min-delay-margin-ms)")
+                       "--max-step-us NAME=X, --min-gain-margin-db or --min-delay-margin-ms)")
     for name, value in bounds.items():
         if not (math.isfinite(value) and value >= 0):
             raise CliError(f"the bound on {name}~ must be a non-negative number, got {value}")
     security = _security(args)
-    tracked = [t.name for t in load_scenario(args.scenario).system.tracking]
+    system = load_scenario(args.scenario).system
+    tracked = [t.name for t in system.tracking]
     unknown = [n for n in bounds if n not in tracked]
     if unknown:
         raise CliError(f"--max-err {unknown[0]}: the scenario tracks no signal '{unknown[0]}' "
                        f"(it tracks {', '.join(tracked) or 'none'})")
+    unknown = [n for n in step_bounds if n not in system.fmus]
+    if unknown:
+        raise CliError(f"--max-step-us {unknown[0]}: the system {system.path} has no FMU '{unknown[0]}' "
+                       f"(it has {', '.join(system.fmus)})")
     out_dir = Path(_out_dir(args, f"results/gate-{Path(args.controller).stem}-{Path(args.scenario).stem}"))
     out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step, scheme=args.scheme,
                        stop_time=args.stop_time, build_dir=args.build_dir, figures=False,
                        also_writes=[Path(args.junit)] if args.junit else [], limits=_limits(args))
-    all_cases = cases(out.metrics, bounds)
+    all_cases = cases(out.metrics, bounds) + step_cases(out.metrics, step_bounds, args.max_step_includes_max)
     if margins:
         t0 = time.perf_counter()
         if out.metrics["status"] == "timeout":  # every trial would wait as long: say so rather than wait
@@ -533,6 +570,12 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", help=f"the plant in place of the system's builtin one: fmi2 ({FMU_NAMES[2]}), "
                    f"fmi3 ({FMU_NAMES[3]}) or an .fmu file (default: the system's)")
     p.add_argument("--out", help="output directory (default results/SCENARIO)")
+    p.add_argument("--realtime", type=REALTIME_FACTOR, nargs="?", const=1.0, metavar="FACTOR",
+                   help="pace every communication point to the wall clock: FACTOR wall seconds per simulated "
+                        "second (default 1); metrics.json and step_times.png then report each frame's lateness "
+                        "and the overruns")
+    p.add_argument("--step-times", action="store_true",
+                   help="also write every communication point's call durations per FMU to step_times.csv")
     _add_limits(p, None, "the run")
     _add_build_dir(p)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -585,6 +628,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-delay-margin-ms", type=POSITIVE, help="each channel's loop must stay stable with its "
                    "command delayed by Y ms")
     _add_cluster(p, "the margin trials")
+    p.add_argument("--max-step-us", action="append", metavar="NAME=X",
+                   help="bound on the p99 wall time of FMU NAME's doStep in µs, e.g. controller=500 (repeatable; "
+                        "timing on a shared machine is noisy: docs/controllers.md)")
+    p.add_argument("--max-step-includes-max", action="store_true",
+                   help="the --max-step-us bounds hold for the largest step time too, not only the p99")
     p.add_argument("--junit", help="write a JUnit XML report here")
     p.add_argument("--out", help="where the run's files go (default results/gate-CONTROLLER-SCENARIO)")
     _add_limits(p, GATE_TIMEOUT, "the run (and each margin trial)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -56,3 +57,38 @@ def test_gate_fails_when_the_run_does_not_complete(cli_env, test_fmu):
 def test_gate_without_bounds_is_a_usage_error(cli_env, capsys):
     assert main(["gate", "--controller", "lqr"]) == 2
     assert "gate needs at least one bound" in capsys.readouterr().err
+
+
+def test_the_step_time_gate_judges_the_p99_and_with_a_flag_the_max(cli_env, test_fmu, capsys):
+    fmu = str(test_fmu("hfv_test_stall_controller"))  # one 5 ms step at t = 0.2 s, the others cheap
+    common = ["gate", "--controller", fmu, "--scenario", "small-step", "--stop-time", "1", "--max-step-us",
+              "controller=2500"]
+    assert main([*common, "--junit", "p99.xml"]) == 0
+    _, cases = junit(cli_env / "p99.xml")
+    assert [c.get("name") for c in cases] == ["run completes", "controller doStep p99 <= 2500 µs"]
+    assert "within the bound of 2500 µs (p99)" in cases[1].find("system-out").text
+    assert main([*common, "--max-step-includes-max", "--junit", "max.xml"]) == 1
+    suite, cases = junit(cli_env / "max.xml")
+    failure = cases[1].find("failure")
+    assert suite.get("failures") == "1" and cases[1].get("name") == "controller doStep p99 and max <= 2500 µs"
+    assert "at t = 0.2 s" in failure.get("message") and "exceeds the bound of 2500 µs" in failure.get("message")
+    assert "FAILED" in capsys.readouterr().out
+
+
+def test_the_step_time_gate_fails_a_frame_that_never_fits_and_passes_a_generous_bound(cli_env, test_fmu):
+    fmu = str(test_fmu("hfv_test_slow_controller"))  # 3 ms of CPU time in every step
+    common = ["gate", "--controller", fmu, "--scenario", "small-step", "--stop-time", "0.3"]
+    assert main([*common, "--max-step-us", "controller=2000", "--junit", "slow.xml"]) == 1
+    _, cases = junit(cli_env / "slow.xml")
+    message = cases[1].find("failure").get("message")
+    assert float(re.search(r"p99 (\d+) µs", message).group(1)) >= 3000 and "exceeds the bound of 2000" in message
+    assert main([*common, "--max-step-us", "controller=1e6", "--max-step-us", "plant=1e6"]) == 0
+
+
+@pytest.mark.parametrize("bound, message", [
+    ("nosuch=5", "has no FMU 'nosuch' (it has plant, reference, controller)"),
+    ("controller=fast", "expects NAME=MICROSECONDS"), ("controller=-1", "with a positive number"),
+    ("=5", "with a positive number"), ("controller", "expects NAME=MICROSECONDS")])
+def test_a_bad_step_time_bound_is_refused_before_anything_runs(cli_env, bound, message, capsys):
+    assert main(["gate", "--controller", "lqr", "--max-step-us", bound, "--out", "bad"]) == 2
+    assert message in capsys.readouterr().err and not (cli_env / "bad").exists()

@@ -18,8 +18,9 @@ Layout (native byte order, 8-byte slots, then a table, then the block of rows):
           every FMU had completed; the start time during initialization
   slot 3  phase (int64): PHASES
   slot 4  the length of the table in bytes
-  slot 5  rows in the block not yet handed on; slot 6 its width (columns); slot 7 its size (rows)
-  from byte 64: the table, JSON [[fmu, call], ...], written once per session
+  slot 5  rows in the block; slot 6 its width (columns); slot 7 its size (rows)
+  slot 8  rows at the start of the block already handed on (a paced run hands rows on a few at a time)
+  from byte 128: the table, JSON [[fmu, call], ...], written once per session
   from byte BLOCK_AT: the block's times (size float64), then its values (size x width float64)
 """
 
@@ -38,10 +39,10 @@ from .recording import BLOCK_ROWS
 
 MAGIC = 0x6866762D62636E31  # "hfv-bcn1"
 BEACON_FILE = "beacon"  # its name in a supervision folder
-TABLE_AT = 64
+TABLE_AT = 128
 BLOCK_AT = 1 << 16
 SIZE = 1 << 20  # at least: a block of BLOCK_ROWS rows of up to 239 columns
-CALL, TIME, PHASE, TABLE_LEN, ROWS, WIDTH, BLOCK_SIZE = 1, 2, 3, 4, 5, 6, 7
+CALL, TIME, PHASE, TABLE_LEN, ROWS, WIDTH, BLOCK_SIZE, HANDED = 1, 2, 3, 4, 5, 6, 7, 8
 PHASES = ("not started", "initializing", "stepping", "ending", "delivered")
 STARTING, INITIALIZING, STEPPING, ENDING, DELIVERED = range(5)
 
@@ -129,7 +130,7 @@ class Beacon:
     def _reset(self) -> "Beacon":
         self.slots[0] = MAGIC
         self.slots[CALL], self.slots[PHASE], self.slots[TABLE_LEN] = 0, STARTING, 0
-        self.slots[ROWS] = self.slots[WIDTH] = self.slots[BLOCK_SIZE] = 0
+        self.slots[ROWS] = self.slots[WIDTH] = self.slots[BLOCK_SIZE] = self.slots[HANDED] = 0
         self.reals[TIME] = math.nan
         return self
 
@@ -147,7 +148,7 @@ class Beacon:
         if BLOCK_AT + 8 * size * (width + 1) > len(self.buffer):
             self.slots[BLOCK_SIZE] = 0
             return None
-        self.slots[ROWS], self.slots[WIDTH], self.slots[BLOCK_SIZE] = 0, width, size
+        self.slots[ROWS], self.slots[WIDTH], self.slots[BLOCK_SIZE], self.slots[HANDED] = 0, width, size, 0
         times = np.frombuffer(self.buffer, np.float64, count=size, offset=BLOCK_AT)
         values = np.frombuffer(self.buffer, np.float64, count=size * width, offset=BLOCK_AT + 8 * size)
         return times, values.reshape(size, width)
@@ -155,11 +156,12 @@ class Beacon:
     def pending_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the rows recorded but not yet handed to the sinks (none if the block was elsewhere)."""
         size, width, n = self.slots[BLOCK_SIZE], self.slots[WIDTH], self.slots[ROWS]
-        if not (size > 0 and 0 <= n <= size and width >= 0):
+        first = self.slots[HANDED]
+        if not (size > 0 and 0 <= first <= n <= size and width >= 0):
             return np.zeros(0), np.zeros((0, max(width, 0)))
-        times = np.frombuffer(self.buffer, np.float64, count=n, offset=BLOCK_AT).copy()
+        times = np.frombuffer(self.buffer, np.float64, count=n, offset=BLOCK_AT)[first:].copy()
         values = np.frombuffer(self.buffer, np.float64, count=size * width, offset=BLOCK_AT + 8 * size)
-        return times, values.reshape(size, width)[:n].copy()
+        return times, values.reshape(size, width)[first:n].copy()
 
     def phase(self, phase: int, t: float | None = None) -> None:
         self.slots[CALL] = 0

@@ -43,7 +43,9 @@ from plant_fmu.fmi3_ctypes import bind as fmi3_bind
 from .beacon import ENDING, INITIALIZING, STEPPING, Beacon
 from .fmu_library import release_python_state, remove_unpacked, unload
 from .interrupt import Interrupt
+from .pacing import Pacer
 from .recording import BLOCK_ROWS, FLUSH_SECONDS, SeriesKeeper, Sink
+from .timing import CHUNK, SeriesSink, StepTimes
 
 SCHEMES = ("gauss-seidel", "jacobi")
 
@@ -103,6 +105,7 @@ class RunResult:
     log: list[str] = field(default_factory=list)
     recorded: int = 0  # rows recorded (and handed to the sinks); `time` keeps every `kept_every`-th
     kept_every: int = 1
+    timing: StepTimes | None = None  # every FMU's call durations, and a paced run's frames (timing.py)
 
     def series(self, name: str) -> np.ndarray:
         """One recorded variable ('fmu.var') as an array over `time`."""
@@ -447,7 +450,8 @@ class Master:
     def run(self, stop_time: float, step: float, scheme: str = "gauss-seidel", start_time: float = 0.0,
             record_every: int = 1, progress: Callable[[float, float], None] | None = None,
             sinks: Sequence[Sink] = (), keep_rows: int | None = None,
-            interrupt: Interrupt | None = None, beacon: Beacon | None = None) -> RunResult:
+            interrupt: Interrupt | None = None, beacon: Beacon | None = None, timing: bool = True,
+            realtime: float | None = None, step_times: SeriesSink | None = None) -> RunResult:
         """Initialize every FMU, step the system from start_time to stop_time and return what was recorded.
 
         Every recorded row goes to the sinks as the run goes (in blocks, at least once a
@@ -456,6 +460,10 @@ class Master:
         run early; the result then holds everything up to the last complete communication
         point, and why it ended. `beacon`: where the FMU and call in progress are written for
         a supervising process (cosim/engine/supervisor.py); None: memory of this process.
+        `timing`: measure every FMU's calls at every communication point (cosim/engine/timing.py);
+        `realtime`: pace every communication point to the wall clock, `realtime` wall seconds per
+        simulated second (cosim/engine/pacing.py; measured, whatever `timing` says); `step_times`: a
+        sink of the measured durations, one row per communication point.
         """
         if scheme not in SCHEMES:
             raise ConfigError(f"scheme '{scheme}' is not one of {', '.join(SCHEMES)}")
@@ -469,6 +477,9 @@ class Master:
                               f"{start_time} s")
         if not (isinstance(record_every, int) and record_every >= 1):
             raise ConfigError(f"record_every must be a positive integer, got {record_every}")
+        if realtime is not None and not (isinstance(realtime, (int, float)) and math.isfinite(realtime)
+                                         and realtime > 0):
+            raise ConfigError(f"the real-time factor must be positive and finite, got {realtime}")
         n_steps = int(math.floor(span / step + 1e-9))
         last_step = span - n_steps * step
         if last_step > 1e-9 * step:
@@ -481,13 +492,13 @@ class Master:
         intr = Interrupt().install() if own else interrupt
         try:
             return self._run(stop_time, step, scheme, start_time, record_every, progress, sinks, keep_rows, intr,
-                             n_steps, last_step, beacon or Beacon.private())
+                             n_steps, last_step, beacon or Beacon.private(), timing, realtime, step_times)
         finally:
             if own:
                 intr.uninstall()
 
     def _run(self, stop_time, step, scheme, start_time, record_every, progress, sinks, keep_rows, intr, n_steps,
-             last_step, beacon: Beacon) -> RunResult:
+             last_step, beacon: Beacon, timing: bool, realtime: float | None, step_times) -> RunResult:
         wall0 = time.perf_counter()
         keeper = SeriesKeeper(keep_rows)
         sinks = [keeper, *sinks]
@@ -496,16 +507,26 @@ class Master:
                 sink.begin(plan.names)
             block = _Block(BLOCK_ROWS, plan.width, sinks, beacon)
             _record(plan.probes, block, start_time, beacon.slots)
+            measured = (StepTimes([st.fmu.name for st in plan.stages], realtime, step_times)
+                     if timing or realtime is not None else None)
+            pacer = Pacer(block, measured, intr) if realtime else None
+            loop = self._compile_steps(plan, scheme == "jacobi", measured, pacer)
             beacon.phase(STEPPING, start_time)
             status, reason, done = "ok", "", 0
-            chunk = max(1, min(n_steps // 100, 500))  # the flush and progress checks come between chunks
             loop0 = time.perf_counter()
+            # Frame k is due at base + (t_k - start) * scale ns (pacing.py).
+            base, scale = time.perf_counter_ns(), (realtime or 0.0) * 1e9
             try:
                 k = 0
-                while k < n_steps:
-                    k_end = min(n_steps, k + chunk)
-                    failure, done = self._steps(plan, scheme, k, k_end, start_time, step, n_steps, last_step,
-                                                record_every, block, intr, beacon)
+                while k < n_steps:  # the flush, progress and timing's fold come between chunks
+                    k_end = min(n_steps, k + CHUNK)
+                    half = (k // CHUNK) % 2  # timing's chunk rows: the loop writes one half while the other waits
+                    failure, done = loop(k, k_end, start_time, step, n_steps, last_step, record_every, block, intr,
+                                         beacon.slots, beacon.reals, base, scale, half * CHUNK - k)
+                    if pacer is not None:  # folded in the wait before a frame
+                        measured.later(done - k, k, start_time, step, half)
+                    elif measured is not None:
+                        measured.fold(done - k, k, start_time, step, half)
                     if failure:
                         status, reason = failure
                         if status == "interrupted" and done % record_every:
@@ -515,7 +536,8 @@ class Master:
                     if done == n_steps and done % record_every:
                         _record(plan.probes, block, stop_time, beacon.slots)
                     beacon.slots[1] = 0
-                    block.flush_if_due()
+                    if pacer is None:  # a paced run hands its rows on in the waits
+                        block.flush_if_due()
                     k = k_end
                     if progress:
                         progress(start_time + done * step, stop_time)
@@ -525,11 +547,15 @@ class Master:
             end_time = stop_time if done == n_steps and status == "ok" else start_time + done * step
             beacon.phase(ENDING, end_time)
             block.flush()
+            if measured is not None:
+                measured.finish()
+            if pacer is not None:
+                measured.pacing = pacer.summary()
         times, values = keeper.series()
         return RunResult(names=plan.names, time=times, values=values, status=status, reason=reason, steps=done,
                          start_time=start_time, end_time=end_time, stop_time=stop_time, step=step,
                          scheme=scheme, wall_time=time.perf_counter() - wall0, loop_time=loop_time, log=plan.log,
-                         recorded=keeper.seen, kept_every=keeper.stride)
+                         recorded=keeper.seen, kept_every=keeper.stride, timing=measured)
 
     @contextmanager
     def session(self, start_time: float, stop_time: float, interrupt: Interrupt | None = None,
@@ -631,54 +657,76 @@ class Master:
         self.record = [rv for f in fmus for rv in by_fmu[f.name]]
         return Plan(stages, probes, col, [f"{c}.{v}" for c, v in self.record], keep)
 
-    def _steps(self, plan: "Plan", scheme, k0, k1, t0, h, n_steps, last_step, every, block, intr, beacon):
-        """Macro steps k0..k1-1; returns (None, k1), or ((status, reason), k) for the step k that failed or
-        at which an interrupt was requested.
-
-        Before every FMI call its code goes into the beacon (one store into memory), and the time
-        of each step's start: what a supervisor reports if the process dies in the call. The loop
-        is the plan's calls as straight-line code (`_compile_steps`), once per plan and scheme."""
-        loop = plan.loops.get(scheme)
-        if loop is None:
-            loop = plan.loops[scheme] = self._compile_steps(plan, scheme == "jacobi")
-        return loop(k0, k1, t0, h, n_steps, last_step, every, block, intr, beacon.slots, beacon.reals)
-
-    def _compile_steps(self, plan: "Plan", jacobi: bool) -> Callable:
+    def _compile_steps(self, plan: "Plan", jacobi: bool, times: StepTimes | None = None,
+                       pacer: Pacer | None = None) -> Callable:
         """The macro-step loop of this plan with every handle, address, count and beacon code a literal.
+
+        The loop runs steps k0..k1-1 and returns (None, k1), or ((status, reason), k) for the step k
+        that failed or at which an interrupt was requested. Before every FMI call its code goes into
+        the beacon (one store into memory), and the time of each step's start: what a supervisor
+        reports if the process dies in the call. With `times`, the clock is read after every call,
+        chained, and each FMU's doStep and set/get durations of step k go to entry k + at_j of the chunk
+        rows (timing.py). With `pacer`, each step waits for its deadline first; its lateness and how far its end fell after the next deadline go to the chunk too (pacing.py).
 
         Generated rather than interpreted because the interpreted loop's attribute loads cost more
         than the FMI calls of a small system (docs/master.md, "What the master costs"). The text is
         made here from integers and names of our own only."""
-        env: dict = {"fail": self._failure,
+        env: dict = {"fail": self._failure, "clk": time.perf_counter_ns,
                      "INTERRUPTED": ("interrupted", "interrupted by the user (Ctrl-C)")}
-        gets, body = [], []
+        timed = times is not None
+        index = {id(st.fmu): i for i, st in enumerate(plan.stages)}
+        gets, body = [], []  # (index of the FMU called, channel, mark, call, check)
         for i, st in enumerate(plan.stages):
             env[f"F{i}"] = st.fmu
             for j, ex in enumerate(st.exchanges):
                 env[f"g{i}_{j}"], env[f"S{i}_{j}"] = ex.get_real, ex.source
-                lines = [f"mark[1] = {ex.code}",
-                         f"s = g{i}_{j}({ex.handle}, {ex.vrs}, {ex.n}, {ex.dest})",
-                         f"if s > 1: return fail(S{i}_{j}, s, S{i}_{j}.calls[0], t), k"]
-                (gets if jacobi else body).extend(lines)
+                (gets if jacobi else body).append(
+                    (index[id(ex.source)], "set/get", f"mark[1] = {ex.code}",
+                     f"s = g{i}_{j}({ex.handle}, {ex.vrs}, {ex.n}, {ex.dest})",
+                     f"if s > 1: return fail(S{i}_{j}, s, S{i}_{j}.calls[0], t), k"))
             env[f"s{i}"], env[f"d{i}"] = st.set_real, st.do_step
             if st.n_in:
-                body += [f"mark[1] = {st.set_code}",
-                         f"s = s{i}({st.handle}, {st.in_vrs}, {st.n_in}, {st.in_values})",
-                         f"if s > 1: return fail(F{i}, s, F{i}.calls[1], t), k"]
-            body += [f"mark[1] = {st.step_code}",
-                     f"s = d{i}({st.handle}, t, dt, 1)",
-                     f"if s > 1: return fail(F{i}, s, F{i}.calls[2], t), k"]  # a Warning is logged; the run goes on
+                body.append((i, "set/get", f"mark[1] = {st.set_code}",
+                             f"s = s{i}({st.handle}, {st.in_vrs}, {st.n_in}, {st.in_values})",
+                             f"if s > 1: return fail(F{i}, s, F{i}.calls[1], t), k"))
+            body.append((i, "doStep", f"mark[1] = {st.step_code}", f"s = d{i}({st.handle}, t, dt, 1)",
+                         f"if s > 1: return fail(F{i}, s, F{i}.calls[2], t), k"))  # a Warning is logged; goes on
+        calls, spans = [], {}  # spans: (FMU index, channel) -> the clock differences that add up to it
+        before = "c"
+        for n, (owner, channel, mark, call, check) in enumerate(gets + body):
+            calls += [mark, call]
+            if timed:
+                calls.append(f"c{n} = clk()")
+                spans.setdefault((owner, channel), []).append(f"c{n} - {before}")
+                before = f"c{n}"
+            calls.append(check)
+        start, store, end = [], [], []
+        if timed:
+            start = ["j = k + at_j", "c = clk()"]
+            for i, st in enumerate(plan.stages):
+                for channel in ("doStep", "set/get"):
+                    env[f"T{i}_{channel[0]}"] = times.row((st.fmu.name, channel))
+                    store.append(f"T{i}_{channel[0]}[j] = {' + '.join(spans.get((i, channel), ['0']))}")
+        if pacer is not None:
+            env["pace"], env["L"] = pacer.pace, times.row(("frame", "lateness"))
+            env["O"], env["U"], env["cpu"] = times.row(("frame", "end_late")), times.row(("frame", "cpu")), \
+                time.thread_time_ns
+            start = ["j = k + at_j", "dl = base + int((t - t0) * scale)", "c = pace(dl)", "L[j] = c - dl",
+                     "u = cpu()"]
+            # The frame's end after the next deadline, and the CPU time this thread spent in it (what it took
+            # off the CPU, preempted or blocked, is not the frame's own cost).
+            end = ["O[j] = clk() - base - int((t + dt - t0) * scale)", "U[j] = cpu() - u"]
         # A record (what _record does), inline: one row of every probe's values into the block.
-        rec = ["row = block.row", "base = block.address + row * row_bytes"]
+        rec = ["row = block.row", "base_at = block.address + row * row_bytes"]
         for i, p in enumerate(plan.probes):
             env[f"r{i}"] = p.get_real
             rec += [f"mark[1] = {p.code}",
-                    f"if r{i}({p.handle}, {p.vrs}, {p.n}, base + {8 * p.col}) > 1: "
+                    f"if r{i}({p.handle}, {p.vrs}, {p.n}, base_at + {8 * p.col}) > 1: "
                     f"block.values[row, {p.col}:{p.col + p.n}] = nan"]
         rec += ["block.times[row] = t + dt", "row += 1", "block.row = row", "block.count[5] = row",
                 "if row == block.size:", "    mark[1] = 0", "    block.flush()"]
         env["nan"] = math.nan
-        lines = ["def steps(k0, k1, t0, h, n_steps, last_step, every, block, intr, mark, at):",
+        lines = ["def steps(k0, k1, t0, h, n_steps, last_step, every, block, intr, mark, at, base, scale, at_j):",
                  "    row_bytes = 8 * block.width",
                  "    for k in range(k0, k1):",
                  "        if intr.requested:",
@@ -686,9 +734,10 @@ class Master:
                  "        t = t0 + k * h",
                  "        at[2] = t",
                  "        dt = h if k < n_steps - 1 else last_step",
-                 *("        " + line for line in gets + body),
+                 *("        " + line for line in start + calls + store),
                  "        if (k + 1) % every == 0:",
                  *("            " + line for line in rec),
+                 *("        " + line for line in end),
                  "    return None, k1"]
         exec("\n".join(lines), env)  # noqa: S102 (integers and our own names only)
         return env["steps"]
@@ -759,7 +808,6 @@ class Plan:
     names: list[str]  # 'fmu.var' of each column
     buffers: list  # keeps the buffers alive
     log: list[str] = field(default_factory=list)  # the FMUs' warnings and failures, once the session ends
-    loops: dict[str, Callable] = field(default_factory=dict)  # the compiled macro-step loop by scheme
 
 
 def _record(probes: list[Probe], block: "_Block", t: float, mark) -> None:
@@ -790,14 +838,33 @@ class _Block:
         self.times, self.values = arrays if arrays is not None else (np.zeros(size), np.zeros((size, width)))
         self.address = self.values.ctypes.data
         self.row = 0
+        self.handed = 0  # rows at the start already handed on (slot 8 of the beacon)
         self.last = time.perf_counter()
 
     def flush(self) -> None:
-        if self.row:
+        """Hand every row not yet handed on to the sinks; the block starts empty."""
+        if self.row > self.handed:
             for sink in self.sinks:
-                sink.write(self.times[:self.row], self.values[:self.row])
-            self.row = 0
-            self.count[5] = 0
+                sink.write(self.times[self.handed:self.row], self.values[self.handed:self.row])
+        self.row = self.handed = 0
+        self.count[5] = self.count[8] = 0
+        self.last = time.perf_counter()
+
+    def pending(self) -> int:
+        """Rows recorded and not yet handed on."""
+        return self.row - self.handed
+
+    def hand(self, rows: int) -> None:
+        """Hand the next `rows` rows (at most) to the sinks and keep the others: a paced run's idle work."""
+        a = self.handed
+        b = min(self.row, a + rows)
+        for sink in self.sinks:
+            sink.write(self.times[a:b], self.values[a:b])
+        if b == self.row:
+            self.row = self.handed = 0
+            self.count[5] = self.count[8] = 0
+        else:
+            self.handed = self.count[8] = b
         self.last = time.perf_counter()
 
     def flush_if_due(self) -> None:

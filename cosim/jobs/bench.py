@@ -4,7 +4,8 @@
     destination's buffer, setReal, doStep on each FMU) as straight-line code
     with preallocated ctypes buffers and no checks;
 (b) this master (Gauss-Seidel and Jacobi, recording every 10th point in memory;
-    and Gauss-Seidel writing result.csv as it goes, as `hfv-cosim run` does);
+    and Gauss-Seidel writing result.csv as it goes, as `hfv-cosim run` does; and Gauss-Seidel
+    without its step timing, cosim/engine/timing.py, which every run does: what measuring costs);
 (c) FMPy's `simulate_ssp` on the exported SSP;
 (d) libcosim (libcosimpy) on the exported SSP;
 (e) a whole run of the scenario (instantiation to the freed FMUs, its own stop time unless told), with the
@@ -31,6 +32,7 @@ from ..config import catalog
 from ..engine.beacon import Beacon
 from ..engine.interrupt import INTERRUPT
 from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, Limits, Supervised
+from ..engine.timing import CHUNK
 from ..reporting.results import CsvStream
 from .run import prepare
 from .ssp import export_ssp, fmpy_parameter_set
@@ -72,10 +74,10 @@ def _floor(master, seconds: float, step: float, marks: bool = False, records: bo
         return 1e6 * (time.perf_counter() - t0) / n
 
 
-def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None = None) -> float:
-
+def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None = None, timing: bool = True) -> float:
+    """µs per step of the master's loop (timing: with its step timing, as every run measures)."""
     sinks = [CsvStream(csv_dir / "result.csv")] if csv_dir else []
-    r = master.run(seconds, step, scheme, record_every=10, sinks=sinks, interrupt=INTERRUPT)
+    r = master.run(seconds, step, scheme, record_every=10, sinks=sinks, interrupt=INTERRUPT, timing=timing)
     for sink in sinks:
         sink.finish()
     if r.status != "ok":
@@ -144,6 +146,8 @@ def measure(scenario: str = "nominal", controller: str | None = None, seconds: f
             "(a) floor + marks + record calls": lambda: _floor(master, seconds, step, marks=True, records=True),
             "(b) hfv-cosim master, Gauss-Seidel": lambda: _ours(master, seconds, step, "gauss-seidel"),
             "(b) hfv-cosim master, Jacobi": lambda: _ours(master, seconds, step, "jacobi"),
+            "(b) ... Gauss-Seidel, no step timing": lambda: _ours(master, seconds, step, "gauss-seidel",
+                                                                 timing=False),
             "(b) ... Gauss-Seidel, streaming result.csv": lambda: _ours(master, seconds, step, "gauss-seidel",
                                                                        Path(tmp)),
             "(a) floor, Python reference": lambda: _floor(python_ref, seconds, step),
@@ -186,4 +190,8 @@ def main(args) -> int:
     marks = figures["(a) floor + beacon marks"] - floor
     print(f"  supervision adds {100 * (supervised / alone - 1):+.1f} % to a whole run of {whole:g} s "
           f"({(supervised - alone) * whole / sc.step / 1000:+.1f} ms); the beacon marks {marks:+.2f} µs per step")
+    timed, untimed = figures["(b) hfv-cosim master, Gauss-Seidel"], figures["(b) ... Gauss-Seidel, no step timing"]
+    print(f"  step timing (a clock reading after every FMI call, folded every {CHUNK} steps) costs "
+          f"{timed - untimed:+.2f} µs per step: {100 * (timed - untimed) / (1e6 * sc.step):+.2f} % of the "
+          f"{1e3 * sc.step:g} ms frame")
     return 0

@@ -58,7 +58,8 @@ def main() -> int:
     try:
         result = Master(system).run(task["stop_time"], task["step"], task["scheme"], task["start_time"],
                                     task["record_every"], progress=watch_parent, interrupt=orphaned,
-                                    sinks=sinks, keep_rows=16, beacon=beacon)  # metrics only: no series kept
+                                    sinks=sinks, keep_rows=16, beacon=beacon,  # metrics only: no series kept
+                                    timing=False)  # a table row must not differ from run to run by its timing
     except Exception as exc:  # refused input (ConfigError) or a bug: a row that says so, not a crash
         _delivered(beacon)
         text = (str(exc).strip().splitlines() or [""])[0]

@@ -32,6 +32,9 @@ from .isolation import run_child
 
 COLUMNS = ("controller", "status", "reason", "{t}_err_min", "{t}_err_max", "iae_{t}", "rms_{t}",
            "{c}_rms_dev", "{c}_variation", "{c}_saturated_time", "us_per_step", "real_time_factor")
+# The controller FMU's doStep wall time (metrics.json's step_timing): what its frame costs, beside what it achieves.
+CONTROLLER = "controller"  # the FMU the compared controllers take the place of
+STEP_COLUMNS = {"step_p50_us": "p50_us", "step_p99_us": "p99_us", "step_max_us": "max_us"}
 
 
 @dataclass
@@ -135,6 +138,9 @@ def comparison_row(entry: Entry, trackings, commands) -> dict:
         for n in names:
             k = key.format(t=n, c=n)
             row[k] = m.get(k, math.nan)
+    step = ((m.get("step_timing") or {}).get(CONTROLLER) or {}).get("doStep") or {}
+    for column, key in STEP_COLUMNS.items():
+        row[column] = step.get(key, math.nan)
     return row
 
 
@@ -160,7 +166,8 @@ def write_comparison(sc, entries: list[Entry], out_dir: Path) -> list[Path]:
              "for every controller; each ran in its own process.", ""]
     head = ["controller", "status"] + [f"{t.name}~ [{t.unit}]" for t in trackings] + \
            [f"int abs({t.name}~)" for t in trackings] + [f"RMS {t.name}~" for t in trackings] + \
-           [f"{c.name} RMS dev." for c in commands] + [f"{c.name} sat. [s]" for c in commands] + ["µs/step"]
+           [f"{c.name} RMS dev." for c in commands] + [f"{c.name} sat. [s]" for c in commands] + ["µs/step"] + \
+           ["controller step p50 / p99 / max [µs]"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, bounds in sc.published.items():
         cells = [label, "published"] + [f"{bounds[t.name][0]:g} .. {bounds[t.name][1]:g}" if t.name in bounds else ""
@@ -173,8 +180,12 @@ def write_comparison(sc, entries: list[Entry], out_dir: Path) -> list[Path]:
         cells += [_fmt(r[f"iae_{t.name}"]) for t in trackings] + [_fmt(r[f"rms_{t.name}"]) for t in trackings]
         cells += [_fmt(r[f"{c.name}_rms_dev"]) for c in commands] + [_fmt(r[f"{c.name}_saturated_time"]) for c in commands]
         cells += [_fmt(r["us_per_step"])]
+        cells += [" / ".join(_fmt(r[c]) for c in STEP_COLUMNS) if math.isfinite(r["step_p50_us"]) else ""]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Figures: " + ", ".join(f"`{p.name}`" for p in _overlays(sc, entries, out_dir)), ""]
+    lines += ["", "µs/step: the whole macro step (every FMU and the master); controller step: the wall time of the "
+              "controller FMU's doStep alone, over every step (metrics.json's step_timing; percentiles from a "
+              "histogram, at most 6 % high). Each run had the machine to itself only if --jobs was 1.", "",
+              "Figures: " + ", ".join(f"`{p.name}`" for p in _overlays(sc, entries, out_dir)), ""]
     with atomic_file(out_dir / "comparison.md") as f:
         f.write("\n".join(lines))
     return [out_dir / "comparison.csv", out_dir / "comparison.md"]

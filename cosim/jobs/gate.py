@@ -1,7 +1,7 @@
 """`hfv-cosim gate`: run a scenario with a controller and pass only if the error bounds hold.
 
-Writes a JUnit XML report (one test case for the run, one per bound) that CI
-systems display; the exit code is 0 only when every case passes. A run whose
+Writes a JUnit XML report (one test case for the run, one per bound: tracking errors, margins,
+an FMU's step time) that CI systems display; the exit code is 0 only when every case passes. A run whose
 process died (crashed, timed out, ran out of memory) is an `<error>` of the run's
 case, and the bounds it never reached are `<skipped>` with the reason; a run that
 ended early by itself (a Discard, an Error status) or an exceeded bound is a `<failure>`.
@@ -51,6 +51,29 @@ def cases(metrics: dict, bounds: dict[str, float]) -> list[Case]:
         ok = math.isfinite(worst) and worst <= bound and metrics["status"] == "ok"
         out.append(Case(f"max |{name}~| <= {bound:g}", ok,
                         f"max |{name}~| = {worst:.6g} ({name}~ in [{lo:.6g}, {hi:.6g}]), bound {bound:g}"))
+    return out
+
+
+def step_cases(metrics: dict, bounds: dict[str, float], with_max: bool = False) -> list[Case]:
+    """For each FMU NAME with a bound X [µs]: its doStep p99 (and with_max, its max) <= X.
+
+    A run that died or ended early is judged on the steps it made, if any; its own case fails already."""
+    timing = metrics.get("step_timing") or {}
+    out = []
+    for name, bound in bounds.items():
+        what = f"{name} doStep p99{' and max' if with_max else ''} <= {bound:g} µs"
+        s = (timing.get(name) or {}).get("doStep")
+        if not s or not s.get("count"):
+            status = metrics.get("status", "")
+            out.append(Case(what, False, f"not judged: no step of {name} was timed (the run {status}: "
+                                         f"{metrics.get('reason', '')})", kind="skipped"))
+            continue
+        worst = max(s["p99_us"], s["max_us"]) if with_max else s["p99_us"]
+        ok = math.isfinite(worst) and worst <= bound
+        verdict = "within" if ok else "exceeds"
+        out.append(Case(what, ok, f"{name} doStep p50 {s['p50_us']:.4g} µs, p99 {s['p99_us']:.4g} µs, max "
+                                  f"{s['max_us']:.4g} µs at t = {s['max_at']:.6g} s over {s['count']} steps: "
+                                  f"{verdict} the bound of {bound:g} µs{'' if with_max else ' (p99)'}"))
     return out
 
 

@@ -17,8 +17,10 @@ from ..engine.supervisor import Ending, Limits, Supervised
 from ..reporting.figures import check_recorded, write_figures
 from ..reporting.metrics import MetricsStream
 from ..reporting.results import CsvStream, append_rows, probe_outputs, read_csv_blocks, write_json
+from ..reporting.timing_figures import FILE as TIMING_FIGURE, write_timing_figure
 
 KEEP_ROWS = 1 << 17  # rows a run keeps in memory for its figures; every row still goes to result.csv
+STEP_TIMES = "step_times.csv"  # every step's call durations, when asked for
 
 
 @dataclass
@@ -86,8 +88,13 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                  figures: bool = True, progress=None, record_every: int | None = None,
                  overrides: dict[str, dict] | None = None, also_writes: list[Path] = (),
                  interrupt: Interrupt = INTERRUPT, overrides_source: str = "overrides",
-                 plant: str | None = None, limits: Limits | None = Limits(), prepared=None) -> RunOutput:
+                 plant: str | None = None, limits: Limits | None = Limits(), prepared=None,
+                 realtime: float | None = None, step_times: bool = False) -> RunOutput:
     """Run a scenario and write result.csv (as the run goes), metrics.json and the figures into out_dir.
+
+    Every FMU's calls are timed at every communication point (metrics.json's step_timing,
+    step_times.png); step_times: also write every step's durations to step_times.csv, as the run
+    goes. realtime: pace the run to the wall clock, this many wall seconds per simulated second.
 
     Every output path, and `also_writes` (files the caller writes afterwards), is probed
     before the first step, so a bad one fails in a second rather than after the run.
@@ -101,7 +108,9 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     out_dir = Path(out_dir)
     fig_defs = sc.system.figures if figures else []
     csv_path, metrics_path = out_dir / "result.csv", out_dir / "metrics.json"
-    probe_outputs([csv_path, metrics_path, *(out_dir / f["file"] for f in fig_defs), *map(Path, also_writes)])
+    timing_files = ([out_dir / TIMING_FIGURE] if figures else []) + ([out_dir / STEP_TIMES] if step_times else [])
+    probe_outputs([csv_path, metrics_path, *(out_dir / f["file"] for f in fig_defs), *timing_files,
+                   *map(Path, also_writes)])
     about = dict(scenario=sc.name, scenario_file=str(sc.path), controller=sc.controller,
                  parameters={c.name: c.parameters for c in master.system.components},
                  record_every=sc.record_every,
@@ -111,8 +120,9 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     write_json(metrics_path, {"status": "running", "reason": f"the run had not ended; rows so far are in "
                                                              f"{csv_path.name}.part", **about})
     csv = CsvStream(csv_path)
-    for stale in (csv.part, csv_path):  # an earlier run's rows must not pass for this one's
-        stale.unlink(missing_ok=True)
+    times_csv = CsvStream(out_dir / STEP_TIMES, value_format="%.3f") if step_times else None  # µs to the ns
+    for stale in (csv.part, csv_path, *((times_csv.part, times_csv.path) if times_csv else ())):
+        stale.unlink(missing_ok=True)  # an earlier run's rows must not pass for this one's
     stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
     sup = Supervised(limits, interrupt, progress=_time_progress(progress, sc.stop_time),
                      columns=len(master.record)) if limits else None
@@ -125,9 +135,10 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                 where = f" while {sup.beacon.read().where()}"
                 append_rows(csv.part, *sup.beacon.pending_rows())
             sup.close()
-        csv.close()
-        if csv.part.exists():
-            csv.part.replace(csv_path)
+        for stream_ in (csv, times_csv) if times_csv else (csv,):
+            stream_.close()
+            if stream_.part.exists():
+                stream_.part.replace(stream_.path)
         if not metrics_written:
             write_json(metrics_path, {"status": "interrupted", "reason": f"aborted by a second Ctrl-C{where}; "
                                                                          "result.csv holds the rows written until "
@@ -136,14 +147,20 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
 
     metrics_written = False
     run_args = (sc.stop_time, sc.step, sc.scheme, sc.start_time, sc.record_every)
+    run_kwargs = dict(realtime=realtime, step_times=times_csv)
     interrupt.on_abort(abort)
     try:
         if sup is None:
-            result = master.run(*run_args, progress, sinks=[csv, stream], keep_rows=KEEP_ROWS, interrupt=interrupt)
+            result = master.run(*run_args, progress, sinks=[csv, stream], keep_rows=KEEP_ROWS, interrupt=interrupt,
+                                **run_kwargs)
             metrics = stream.metrics(result)
         else:
-            result, metrics = _supervised(sup, master, sc, run_args, csv, stream)
+            result, metrics = _supervised(sup, master, sc, run_args, run_kwargs, csv, stream)
         files = [csv.finish()] if csv.part.exists() else []
+        if times_csv is not None:
+            times_csv.close()
+            if times_csv.part.exists():
+                files.append(times_csv.finish())
     except BaseException as exc:  # nothing was simulated (a refused FMU, Ctrl-C before the first step)
         status = "interrupted" if isinstance(exc, (Interrupted, KeyboardInterrupt)) else "error"
         write_json(metrics_path, {"status": status, "reason": str(exc).strip().split("\n")[0], **about})
@@ -151,6 +168,8 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
         raise
     finally:
         csv.close()
+        if times_csv is not None:
+            times_csv.close()
         if sup is not None:
             sup.close()
     metrics.update(about, log=result.log[-50:])
@@ -162,6 +181,9 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     files += write_figures(result, fig_defs, out_dir, title=f"{sc.name}, {sc.controller}, {sc.scheme}, "
                                                             f"step {sc.step:g} s",
                            stop=lambda: interrupt.presses > pressed)
+    if figures:
+        files += write_timing_figure(result.timing, out_dir / TIMING_FIGURE,
+                                     f"{sc.name}, {sc.controller}: step timing", stop=lambda: interrupt.presses > pressed)
     return RunOutput(result, metrics, files, interrupted=interrupt.requested)
 
 
@@ -177,13 +199,16 @@ def _time_progress(progress, stop_time: float):
     return report
 
 
-def _supervised(sup: Supervised, master: Master, sc: Scenario, run_args: tuple, csv: CsvStream,
+def _supervised(sup: Supervised, master: Master, sc: Scenario, run_args: tuple, run_kwargs: dict, csv: CsvStream,
                 stream: MetricsStream) -> tuple[RunResult, dict]:
     """The run in a supervised child: its result and metrics, or, if it died, those of the rows it had written."""
 
     def work(beacon, intr) -> tuple[RunResult, dict]:
-        result = master.run(*run_args, sinks=[csv, stream], keep_rows=KEEP_ROWS, interrupt=intr, beacon=beacon)
+        result = master.run(*run_args, sinks=[csv, stream], keep_rows=KEEP_ROWS, interrupt=intr, beacon=beacon,
+                            **run_kwargs)
         csv.close()
+        if run_kwargs["step_times"] is not None:
+            run_kwargs["step_times"].close()
         return result, stream.metrics(result)
 
     outcome = sup.fork(work).wait()

@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from ..engine.master import RunResult
+from ..engine.timing import METHOD
 
 
 def running_sum(total: float, terms: np.ndarray) -> float:
@@ -153,8 +154,13 @@ class MetricsStream:
 
 
 def timing(result: RunResult) -> dict:
-    """How the run ended and what it cost."""
+    """How the run ended and what it cost: the whole loop, every FMU's calls, and a paced run's frames."""
     sim_time = result.end_time - result.start_time
+    measured = {}
+    if result.timing is not None:
+        measured = {"step_timing": result.timing.summary(), "step_timing_method": METHOD}
+        if result.timing.realtime is not None:
+            measured["realtime"] = result.timing.realtime_summary(result.loop_time, sim_time)
     return {
         "status": result.status,
         "reason": result.reason,
@@ -168,6 +174,7 @@ def timing(result: RunResult) -> dict:
         "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else math.nan,
         "loop_time": result.loop_time,
         "us_per_step": 1e6 * result.loop_time / result.steps if result.steps else math.nan,
+        **measured,
     }
 
 

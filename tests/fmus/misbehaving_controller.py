@@ -9,7 +9,9 @@ MODE, from FAULT_TIME on (0.5 s for the first four, 0.2 s for the others):
 - "exit0" ends its process with os._exit(0), mid-run;
 - "spin" loops forever inside `do_step`;
 - "leak" allocates 8 MB more at every step and keeps it;
-- "nan" outputs NaN commands.
+- "nan" outputs NaN commands;
+- "stall" sleeps 5 ms in one step, the one from FAULT_TIME (a frame that blows its budget once);
+- "slow" computes for 3 ms (of CPU time) in every step (a frame that never fits a 2 ms period).
 The builder gives each mode its own module and class name, since two Python FMUs with one module
 name cannot share a process.
 """
@@ -25,6 +27,7 @@ from pythonfmu.enums import Fmi2Status
 
 MODE = "crash"
 FAULT_TIME = 0.5 if MODE in ("crash", "discard", "hang", "half") else 0.2
+STALL_SECONDS = {"stall": 0.005, "slow": 0.003}
 INPUTS = ("V", "h", "gamma", "theta", "Q", "V_ref", "V_ref_dot", "h_ref", "h_ref_dot", "h_ref_ddot")
 
 
@@ -42,6 +45,12 @@ class MisbehavingController(Fmi2Slave):
         self.hoard = []
 
     def do_step(self, current_time, step_size):
+        if MODE == "slow":  # 3 ms of this thread's CPU time, however often it is preempted
+            end = time.thread_time() + STALL_SECONDS["slow"]
+            while time.thread_time() < end:
+                pass
+        if MODE == "stall" and abs(current_time - FAULT_TIME) < 1e-9:
+            time.sleep(STALL_SECONDS["stall"])
         if current_time >= FAULT_TIME - 1e-9:
             if MODE == "crash":
                 os.abort()  # what a segfaulting native controller does to its host

@@ -1,0 +1,139 @@
+"""Pacing a run to the wall clock (`run --realtime`): wait for each frame's deadline, and use the wait.
+
+Frame k is due at T0 + (t_k - t_start) x factor, T0 being the clock when the first step starts:
+deadlines are absolute, so a late frame does not move the ones after it, and a loop that cannot
+keep up falls further behind rather than hiding it.
+
+The wait sleeps (`time.sleep`, in slices of at most SLICE_NS so that Ctrl-C is seen) until a
+margin before the deadline, then spins on `time.perf_counter_ns`. The margin starts at SPIN_NS
+(2 ms) and grows to 5/4 of the latest wake-up seen so far (plus 20 µs), up to MAX_MARGIN_NS. On
+this project's virtual machine a sleep wakes 80-130 µs late as a rule and milliseconds late now
+and then (docs/master.md, "Timing and real-time mode"), so a wait of a 1 ms frame is spun
+through: one core is busy, and frames start within a microsecond. Slower frames (a factor
+above 1, a longer step) sleep through most of theirs.
+
+While it waits, the pacer does the master's other work a piece at a time, as long as the piece fits
+before the deadline: it folds the last chunk of step times (timing.py), writes the per-step series
+(step_times.csv) and hands recorded rows to the sinks (result.csv, the metrics), PIECE_ROWS rows at
+a time. Done at once between two frames, that work takes longer than a frame (about 11 ms to hand
+on 512 rows of 30 columns), and the master itself would overrun.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import sys
+import time
+from typing import Protocol
+
+MAX_FACTOR = 1000.0  # the largest real-time factor a run takes (wall seconds per simulated second)
+SPIN_NS = 2_000_000  # the first margin: sleep until this long before a deadline, then spin
+MAX_MARGIN_NS = 20_000_000  # the margin grows no further (a preemption, not a sleep's wake-up)
+GUARD_NS = 50_000  # a piece of rows is handed on only with this much room beyond twice its cost
+SLICE_NS = 50_000_000  # the longest single sleep: Ctrl-C is seen within this
+PIECE_ROWS = 8  # rows handed to the sinks at a time while waiting
+PR_SET_TIMERSLACK = 29  # prctl(2)
+
+
+class Handing(Protocol):
+    def pending(self) -> int: ...
+
+    def hand(self, rows: int) -> None: ...
+
+
+class Folding(Protocol):
+    waiting: object
+
+    def fold_waiting(self) -> None: ...
+
+    def unwritten(self) -> int: ...
+
+    def write_series(self, rows: int | None = None) -> None: ...
+
+
+class Pacer:
+    """The wait before each frame of a paced run (see the module doc)."""
+
+    def __init__(self, block: Handing, times: Folding, interrupt) -> None:
+        self.block = block
+        self.times = times
+        self.intr = interrupt
+        self.piece_ns = 0  # what handing over one piece costs, about: the room a piece needs
+        self.fold_ns = 0  # what folding a chunk of step times costs, about
+        self.series_ns = 0  # what writing a piece of the per-step series (step_times.csv) costs
+        self.margin_ns = SPIN_NS
+        self.sleeps = 0
+        self.made_late = 0  # frames the pacer's own work made start late (its CPU time exceeded the room)
+        self.woke_late = 0  # frames a sleep made start late (it woke after the deadline)
+        self._cpu = time.thread_time_ns
+        self.worst_wake_ns = 0  # the latest a sleep woke after the time it was asked for
+        self._clock = time.perf_counter_ns
+        self._sleep = time.sleep
+        _fine_timer_slack()
+
+    def pace(self, deadline: int) -> int:
+        """Wait until the clock reaches `deadline` (ns, perf_counter_ns); returns the clock at the frame's start."""
+        clock = self._clock
+        now = clock()
+        if now >= deadline:
+            return now
+        room, cpu0 = deadline - now, self._cpu()
+        # The cost estimates follow a slower piece of work at once and fall by 1/16 at every frame that did
+        # not do it (or did it faster): one preempted piece must not stop that work for good.
+        times = self.times
+        if times.waiting is not None:
+            if deadline - now > GUARD_NS + 2 * self.fold_ns:
+                times.fold_waiting()
+                after = clock()
+                self.fold_ns = max(after - now, 15 * self.fold_ns // 16)
+                now = after
+            else:
+                self.fold_ns = 15 * self.fold_ns // 16
+        if times.unwritten() and deadline - now <= GUARD_NS + 2 * self.series_ns:
+            self.series_ns = 15 * self.series_ns // 16
+        while times.unwritten() and deadline - now > GUARD_NS + 2 * self.series_ns:
+            times.write_series(PIECE_ROWS)
+            after = clock()
+            self.series_ns = max(after - now, 15 * self.series_ns // 16)
+            now = after
+        block = self.block
+        if block.pending() and deadline - now <= GUARD_NS + 2 * self.piece_ns:
+            self.piece_ns = 15 * self.piece_ns // 16
+        while block.pending() and deadline - now > GUARD_NS + 2 * self.piece_ns:
+            block.hand(PIECE_ROWS)
+            after = clock()
+            self.piece_ns = max(after - now, 15 * self.piece_ns // 16)
+            now = after
+        if now > deadline and self._cpu() - cpu0 > room:
+            self.made_late += 1  # its own work took longer than the room there was, on the CPU
+        while deadline - now > self.margin_ns and not self.intr.requested:
+            nap = min(deadline - now - self.margin_ns, SLICE_NS)
+            self._sleep(nap / 1e9)
+            after = clock()
+            self.sleeps += 1
+            woke = after - now - nap
+            if woke > self.worst_wake_ns:
+                self.worst_wake_ns = woke
+                self.margin_ns = min(max(self.margin_ns, 5 * woke // 4 + 20_000), MAX_MARGIN_NS)
+            now = after
+            if now > deadline:
+                self.woke_late += 1
+        while now < deadline:
+            now = clock()
+        return now
+
+    def summary(self) -> dict:
+        """How the pacer waited, for metrics.json."""
+        return {"method": "sleep until a learned margin before the deadline, then spin on perf_counter_ns",
+                "margin_us": self.margin_ns / 1e3, "sleeps": self.sleeps, "late_by_the_wait": self.made_late,
+                "late_by_a_sleep": self.woke_late,
+                "worst_wake_us": self.worst_wake_ns / 1e3}
+
+
+def _fine_timer_slack() -> None:
+    """Ask Linux for a 1 ns timer slack in this thread (50 µs by default), so that a sleep ends when asked."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass

@@ -1,0 +1,277 @@
+"""The wall time of every FMU's calls at every communication point, and of a paced run's frames, in bounded memory.
+
+Per FMU two channels: `doStep` (its fmi2DoStep / fmi3DoStep) and `set/get` (every set and get
+call made on it in one macro step, the record's excepted). In a run paced to the wall clock
+(`--realtime`) a third kind: each frame's `lateness`, the time from its deadline to its start.
+
+The macro-step loop reads the clock (`time.perf_counter_ns`, integer nanoseconds) after every
+FMI call, chained, and stores each step's durations in a preallocated chunk of CHUNK steps.
+After every chunk they are folded into:
+- a fixed histogram: 40 logarithmic bins per decade from 10 ns to 1000 s (440 bins, 3.5 KB per
+  channel, whatever the run's length). A percentile is the upper edge of the bin where the
+  cumulative count reaches it (nearest rank), clipped to [min, max]: it may read up to 6 % high
+  (one bin, a factor 10^(1/40)) and never low;
+- the exact minimum and maximum, and the communication point where the maximum happened;
+- an envelope for figures: the largest and the mean value of every ENVELOPE steps.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+BINS_PER_DECADE = 40
+LOW_NS, DECADES = 10.0, 11  # 10 ns .. 1000 s
+EDGES_NS = LOW_NS * 10.0 ** (np.arange(1, BINS_PER_DECADE * DECADES + 1) / BINS_PER_DECADE)  # upper edges
+CHANNELS = ("doStep", "set/get")
+CHUNK = 512  # communication points per fold (the master's chunk between its flush checks)
+ENVELOPE = 64  # communication points per envelope value (CHUNK is a multiple of it)
+METHOD = (f"histogram of {BINS_PER_DECADE} logarithmic bins per decade from {LOW_NS:g} ns; a percentile is the "
+          "upper edge of the bin reaching its rank (at most one bin, 6 %, high); min and max exact")
+
+
+def bin_of(ns: np.ndarray) -> np.ndarray:
+    """The histogram bin of each duration: i such that EDGES_NS[i-1] < ns <= EDGES_NS[i] (0 below the range, the
+    last bin beyond it). Computed, not searched: a search of 440 edges costs three times as much."""
+    i = np.ceil(BINS_PER_DECADE * np.log10(np.maximum(ns, 1) / LOW_NS)).astype(np.int64) - 1
+    return np.clip(i, 0, len(EDGES_NS))
+
+
+class SeriesSink(Protocol):
+    """Where the per-step durations go (e.g. a CsvStream): `begin(column names)` if it has it, then rows."""
+
+    def write(self, times: np.ndarray, columns: np.ndarray) -> None: ...
+
+
+class Channel:
+    """One kind of duration (a row of its StepTimes): histogram, exact min and max, where the max was, envelope."""
+
+    def __init__(self, owner: "StepTimes", i: int) -> None:
+        self._owner, self._i = owner, i
+
+    @property
+    def counts(self) -> np.ndarray:
+        return self._owner.counts[self._i]
+
+    @property
+    def n(self) -> int:
+        return self._owner.n
+
+    @property
+    def min_ns(self) -> float:
+        return float(self._owner.lo[self._i])
+
+    @property
+    def max_ns(self) -> float:
+        return float(self._owner.hi[self._i])
+
+    @property
+    def max_at(self) -> float:
+        return float(self._owner.hi_at[self._i])  # the communication point whose call took the longest [s]
+
+    def percentile(self, q: float) -> float:
+        """The q-th percentile in ns (nearest rank): the upper edge of its bin, within [min, max]."""
+        if self.n == 0:
+            return math.nan
+        rank = max(1, math.ceil(q / 100.0 * self.n))
+        i = int(np.searchsorted(np.cumsum(self.counts), rank))
+        edge = EDGES_NS[i] if i < len(EDGES_NS) else self.max_ns
+        return min(max(float(edge), self.min_ns), self.max_ns)
+
+    def summary(self) -> dict[str, float]:
+        """min, p50, p99, max in µs, the time of the max in s and the count (NaN when nothing was measured)."""
+        if self.n == 0:
+            return {"min_us": math.nan, "p50_us": math.nan, "p99_us": math.nan, "max_us": math.nan,
+                    "max_at": math.nan, "count": 0}
+        return {"min_us": self.min_ns / 1e3, "p50_us": self.percentile(50) / 1e3,
+                "p99_us": self.percentile(99) / 1e3, "max_us": self.max_ns / 1e3, "max_at": self.max_at,
+                "count": self.n}
+
+    def envelope(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(first communication point [s], largest [µs], mean [µs]) of every ENVELOPE steps."""
+        o = self._owner
+        if not o.env_t:
+            return np.zeros(0), np.zeros(0), np.zeros(0)
+        return (np.concatenate(o.env_t), np.concatenate([m[self._i] for m in o.env_max]) / 1e3,
+                np.concatenate([m[self._i] for m in o.env_mean]) / 1e3)
+
+
+class StepTimes:
+    """Every FMU's channels (and a paced run's frames), and the chunk buffers the macro-step loop writes into."""
+
+    def __init__(self, fmu_names: list[str], realtime: float | None = None, series: SeriesSink | None = None):
+        self.fmus = list(fmu_names)
+        self.realtime = realtime  # the pacing factor, or None
+        self.pacing: dict = {}  # how the pacer waited (pacing.py), once the run ends
+        keys = [(f, c) for f in self.fmus for c in CHANNELS]
+        if realtime is not None:
+            keys.append(("frame", "lateness"))
+        self.histogrammed = len(keys)  # the first rows: those with a histogram
+        self.channels = {key: Channel(self, i) for i, key in enumerate(keys) if key[0] != "frame" or
+                         key[1] != "lateness"}
+        if realtime is not None:
+            self.lateness = Channel(self, len(keys) - 1)
+            keys += [("frame", "end_late"), ("frame", "cpu")]
+        # One row per key, in that order: what the loop's stores address. Two chunks: while one is folded
+        # (a paced run folds in the wait before a frame), the loop writes the other.
+        self.buffer = np.zeros((len(keys), 2 * CHUNK), dtype=np.int64)
+        self.waiting: tuple[int, int, float, float, int] | None = None  # a chunk to fold: (n, k_first, t0, step, half)
+        self.rows = {key: i for i, key in enumerate(keys)}
+        nbins, r = len(EDGES_NS) + 1, self.histogrammed
+        self.counts = np.zeros((r, nbins), dtype=np.int64)
+        self.n = 0
+        self.lo = np.full(r, np.iinfo(np.int64).max)
+        self.hi = np.full(r, -1, dtype=np.int64)
+        self.hi_at = np.full(r, math.nan)
+        self.env_t: list[np.ndarray] = []
+        self.env_max: list[np.ndarray] = []
+        self.env_mean: list[np.ndarray] = []
+        first = (np.arange(r) * nbins)[:, None]
+        self._offset = first - (BINS_PER_DECADE * round(math.log10(LOW_NS)) + 1)
+        self._bounds = first, first + nbins - 1
+        self.series = series
+        if series is not None and hasattr(series, "begin"):
+            series.begin(self.column_names())
+        self._unwritten: list[tuple[np.ndarray, np.ndarray]] = []  # folded rows not yet written to `series`
+        self.frames = 0
+        self.overruns = 0
+        self.over_budget = 0
+        self.longest_overruns = 0
+        self._run = 0  # consecutive overruns up to the last frame folded
+        self.worst_over_ns = -math.inf
+        self.worst_over_at = math.nan
+
+    def row(self, key: tuple[str, str]) -> memoryview:
+        """The chunk row of one key, as a memoryview the loop stores into (cheaper than numpy's setitem)."""
+        return memoryview(self.buffer[self.rows[key]])
+
+    def later(self, n: int, k_first: int, t0: float, step: float, half: int) -> None:
+        """Fold this chunk later (`fold_waiting`), the one before it now if it is still waiting."""
+        self.fold_waiting()
+        self.waiting = (n, k_first, t0, step, half)
+
+    def fold_waiting(self) -> None:
+        """Fold the chunk `later` left, if any."""
+        if self.waiting is not None:
+            args, self.waiting = self.waiting, None
+            self.fold(*args)
+
+    def finish(self) -> None:
+        """Fold what waits and write every row of the series: the run has ended."""
+        self.fold_waiting()
+        if self.series is not None:
+            self.write_series()
+        self.series = None  # a file: not part of the result
+
+    def fold(self, n: int, k_first: int, t0: float, step: float, half: int = 0) -> None:
+        """Entries half*CHUNK .. half*CHUNK+n-1 of every row belong to communication points t0 + k step,
+        k = k_first, ...
+
+        All channels at once, in as few array operations as the bins, the count, the extremes and the
+        envelope need: a paced run folds in the wait before a frame, where each one costs."""
+        if n <= 0:
+            return
+        cols = slice(half * CHUNK, half * CHUNK + n)
+        r = self.histogrammed
+        data = self.buffer[:r, cols]
+        # bin_of for every row at once, each row's bins after the rows before it
+        index = np.ceil(np.log10(np.maximum(data, 1)) * BINS_PER_DECADE).astype(np.int64)
+        index += self._offset
+        np.clip(index, *self._bounds, out=index)
+        self.counts += np.bincount(index.ravel(), minlength=self.counts.size).reshape(self.counts.shape)
+        self.n += n
+        np.minimum(self.lo, data.min(axis=1), out=self.lo)
+        top, where = data.max(axis=1), data.argmax(axis=1)
+        better = top > self.hi
+        if better.any():
+            self.hi[better] = top[better]
+            self.hi_at[better] = t0 + (k_first + where[better]) * step  # as the loop computes its t
+        starts = np.arange(0, n, ENVELOPE)
+        self.env_t.append(t0 + (k_first + starts) * step)
+        self.env_max.append(np.maximum.reduceat(data, starts, axis=1))
+        self.env_mean.append(np.add.reduceat(data, starts, axis=1) / np.diff(np.append(starts, n)))
+        if self.realtime is not None:
+            self._fold_frames(self.buffer[self.rows[("frame", "end_late")], cols],
+                              self.buffer[self.rows[("frame", "cpu")], cols], k_first, t0, step)
+        if self.series is not None:  # in a paced run `write_series` hands them on a piece at a time
+            self._unwritten.append((t0 + (k_first + np.arange(n)) * step, self.buffer[:, cols].T / 1e3))
+            if self.realtime is None:
+                self.write_series()
+
+    def unwritten(self) -> int:
+        """Rows of the per-step series folded and not yet written."""
+        return sum(len(t) for t, _ in self._unwritten)
+
+    def write_series(self, rows: int | None = None) -> None:
+        """Write the next `rows` rows of the per-step series (None: all of them) to `series`."""
+        while self._unwritten and (rows is None or rows > 0):
+            times, values = self._unwritten[0]
+            n = len(times) if rows is None else min(rows, len(times))
+            self.series.write(times[:n], values[:n])
+            if n == len(times):
+                self._unwritten.pop(0)
+            else:
+                self._unwritten[0] = (times[n:], values[n:])
+            if rows is not None:
+                rows -= n
+
+    def _fold_frames(self, over: np.ndarray, cpu: np.ndarray, k_first: int, t0: float, step: float) -> None:
+        n = len(over)
+        late = over > 0
+        self.frames += n
+        self.overruns += int(np.count_nonzero(late))
+        # Over budget: the frame's own CPU time exceeded its period, so it would have overrun on a machine
+        # that gave it a core of its own; the other overruns started late or lost the CPU (preempted, blocked).
+        self.over_budget += int(np.count_nonzero(late & (cpu > step * self.realtime * 1e9)))
+        i = int(over.argmax())
+        if over[i] > self.worst_over_ns:
+            self.worst_over_ns, self.worst_over_at = float(over[i]), t0 + (k_first + i) * step
+        # The longest run of consecutive overruns, carried across chunks.
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], late.astype(np.int8), [0]])))
+        starts, ends = edges[::2], edges[1::2]
+        if len(starts):
+            lengths = ends - starts
+            if starts[0] == 0:
+                lengths[0] += self._run
+            self.longest_overruns = max(self.longest_overruns, int(lengths.max()))
+            self._run = int(lengths[-1]) if ends[-1] == n else 0
+        else:
+            self._run = 0
+
+    def summary(self) -> dict:
+        """{fmu: {'doStep': {...}, 'set/get': {...}}} for metrics.json's step_timing."""
+        return {f: {c: self.channels[(f, c)].summary() for c in CHANNELS} for f in self.fmus}
+
+    def realtime_summary(self, wall_s: float, sim_s: float) -> dict:
+        """A paced run's frames for metrics.json: lateness, overruns, and wall time against simulated time."""
+        if self.realtime is None:
+            return {}
+        target = sim_s * self.realtime
+        return {"factor": self.realtime, "frames": self.frames,
+                "lateness": self.lateness.summary(), "overruns": self.overruns,
+                "overruns_over_budget": self.over_budget,
+                "longest_overrun_run": self.longest_overruns,
+                "worst_overrun_us": self.worst_over_ns / 1e3 if self.overruns else 0.0,
+                "worst_overrun_at": self.worst_over_at if self.overruns else math.nan,
+                "wall_s": wall_s, "target_wall_s": target, **self.pacing,
+                "wall_error": (wall_s - target) / target if target > 0 else math.nan}
+
+    def envelopes(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """'fmu.doStep', 'fmu.set/get' (and 'frame.lateness') -> (largest, mean) of every ENVELOPE steps in µs."""
+        out = {f"{f}.{c}": ch.envelope() for (f, c), ch in self.channels.items()}
+        if self.realtime is not None:
+            out["frame.lateness"] = self.lateness.envelope()
+        return out
+
+    def histograms(self) -> dict[str, np.ndarray]:
+        """The bin counts of every channel (the upper edges are EDGES_NS, then one bin beyond)."""
+        out = {f"{f}.{c}": ch.counts.copy() for (f, c), ch in self.channels.items()}  # noqa: the same rows
+        if self.realtime is not None:
+            out["frame.lateness"] = self.lateness.counts.copy()
+        return out
+
+    def column_names(self) -> list[str]:
+        """The recorded series' columns (µs), in the buffer's row order."""
+        return [f"{a}.{b}_us" for a, b in self.rows]

@@ -1,0 +1,79 @@
+"""The figure of a run's step timing (step_times.png): every FMU's doStep histogram and its step time against
+simulated time; for a paced run also the frames' lateness."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..engine.timing import EDGES_NS, ENVELOPE, StepTimes
+from .results import atomic_file
+
+FILE = "step_times.png"
+
+
+def write_timing_figure(times: StepTimes, path: Path, title: str,
+                        stop: Callable[[], bool] = lambda: False) -> list[Path]:
+    """Draw `times` into `path`; returns [path], or [] if there was nothing measured or `stop()` said so."""
+    if times is None or stop() or not any(ch.n for ch in times.channels.values()):
+        return []
+    import matplotlib  # heavy: imported on use
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+
+    paced = times.realtime is not None
+    fig, axes = plt.subplots(2 if paced else 1, 2, figsize=(11, 6.8 if paced else 3.8), squeeze=False)
+    lower = np.concatenate([[EDGES_NS[0] / 10 ** (1 / 40)], EDGES_NS]) / 1e3  # bin edges in µs
+    hist_ax, time_ax = axes[0]
+    for name in times.fmus:
+        channel = times.channels[(name, "doStep")]
+        s = channel.summary()
+        _histogram(hist_ax, lower, channel.counts, f"{name}: p50 {s['p50_us']:.3g}, p99 {s['p99_us']:.3g}, "
+                                                   f"max {s['max_us']:.3g} µs")
+        t, largest, mean = channel.envelope()
+        time_ax.plot(t, largest, lw=0.9, label=f"{name} (largest of {ENVELOPE} steps)")
+    hist_ax.set_title("doStep wall time per FMU (histogram of every step)", fontsize=10)
+    time_ax.set_title("doStep wall time against simulated time", fontsize=10)
+    time_ax.set_xlabel("simulated time [s]")
+    time_ax.set_ylabel("µs")
+    time_ax.set_yscale("log")
+    if paced:
+        late_ax, late_t_ax = axes[1]
+        s = times.lateness.summary()
+        _histogram(late_ax, lower, times.lateness.counts, f"p50 {s['p50_us']:.3g}, p99 {s['p99_us']:.3g}, "
+                                                          f"max {s['max_us']:.3g} µs")
+        late_ax.set_title(f"frame start after its deadline (x{times.realtime:g} real time): "
+                          f"{times.overruns} overrun(s), longest run {times.longest_overruns}", fontsize=10)
+        t, largest, _ = times.lateness.envelope()
+        late_t_ax.plot(t, np.maximum(largest, 1e-3), lw=0.9, color="tab:red",
+                       label=f"largest of {ENVELOPE} frames")
+        late_t_ax.set_yscale("log")
+        late_t_ax.set_xlabel("simulated time [s]")
+        late_t_ax.set_ylabel("lateness [µs]")
+        late_t_ax.set_title("lateness against simulated time", fontsize=10)
+    for ax in axes.ravel():
+        ax.grid(True, alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_file(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=110)
+    plt.close(fig)
+    return [Path(path)]
+
+
+def _histogram(ax, lower_us: np.ndarray, counts: np.ndarray, label: str) -> None:
+    """Counts per logarithmic bin as steps over µs; the empty range left and right cut away."""
+    used = np.flatnonzero(counts)
+    if not len(used):
+        return
+    a, b = used[0], min(used[-1] + 1, len(lower_us) - 1)
+    ax.stairs(counts[a:b], lower_us[a:b + 1], label=label)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("µs")
+    ax.set_ylabel("steps")

@@ -1,0 +1,79 @@
+"""`run --realtime`: a run paced to the wall clock, with real FMUs and real processes.
+
+What is asserted is what holds on a loaded 2-core machine running the suite on both cores: the
+overruns a frame's own work causes, and the wall time over 10 s. Lateness percentiles depend on
+what else runs; they are measured on a quiet machine by benchmarks/bench_realtime.py
+(docs/master.md, "Timing and real-time mode").
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import pytest
+
+from cosim.cli import main
+
+from .test_cli_interrupts import finish, lines, start, status, wait_for
+
+
+def realtime(out_dir) -> dict:
+    return json.loads((out_dir / "metrics.json").read_text())["realtime"]
+
+
+def test_a_2_ms_frame_that_costs_3_ms_overruns_every_frame(cli_env, test_fmu):
+    fmu = test_fmu("hfv_test_slow_controller")
+    t0 = time.perf_counter()
+    assert main(["run", "--controller", str(fmu), "--scenario", "small-step", "--step", "0.002", "--stop-time", "1",
+                 "--out", "slow", "--realtime", "--no-figures"]) == 0
+    rt = realtime(cli_env / "slow")
+    assert rt["frames"] == rt["overruns"] == rt["overruns_over_budget"] == rt["longest_overrun_run"] == 500
+    assert rt["wall_s"] >= 1.5  # 500 frames of 3 ms at least: the loop falls behind rather than skip
+    assert time.perf_counter() - t0 >= 1.5
+
+
+def test_a_cheap_2_ms_frame_never_overruns_by_its_own_work(cli_env):
+    assert main(["run", "--controller", "lqr", "--scenario", "small-step", "--step", "0.002", "--stop-time", "2",
+                 "--out", "cheap", "--realtime", "--no-figures"]) == 0
+    rt = realtime(cli_env / "cheap")
+    assert rt["frames"] == 1000 and rt["overruns_over_budget"] == 0
+    # Overruns beyond those are the machine's (the test's neighbours preempt the run): say how many.
+    print(f"cheap frame: {rt['overruns']} overruns (all preempted), lateness p99 {rt['lateness']['p99_us']:.3g} µs")
+
+
+def test_ten_paced_seconds_take_ten_wall_seconds_within_2_percent(cli_env, capsys):
+    assert main(["run", "--scenario", "nominal", "--stop-time", "10", "--out", "paced", "--realtime", "1"]) == 0
+    rt = realtime(cli_env / "paced")
+    assert rt["target_wall_s"] == pytest.approx(10.0)
+    assert abs(rt["wall_s"] - 10.0) <= 0.02 * 10.0, rt
+    assert (cli_env / "paced" / "step_times.png").exists()
+    out = capsys.readouterr().out
+    assert "real time x1: frame lateness p50" in out
+
+
+def test_a_factor_stretches_the_wall_time(cli_env):
+    assert main(["run", "--controller", "lqr", "--scenario", "small-step", "--stop-time", "0.5", "--out", "slowly",
+                 "--realtime", "3", "--no-figures"]) == 0
+    rt = realtime(cli_env / "slowly")
+    assert rt["factor"] == 3 and abs(rt["wall_s"] - 1.5) <= 0.03 * 1.5
+
+
+def test_ctrl_c_stops_a_paced_run_like_any_other(scratch):
+    cwd, env = scratch
+    proc = start(cwd, env, "run", "--controller", "lqr", "--stop-time", "1e6", "--out", "out", "--realtime",
+                 "--no-figures", "--step-times")
+    wait_for(lambda: lines(cwd / "out" / "result.csv.part") > 30, proc=proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = finish(proc)
+    assert status(cwd / "out") == "interrupted" and "hfv-cosim: run interrupted at t =" in err
+    m = json.loads((cwd / "out" / "metrics.json").read_text())
+    assert m["realtime"]["frames"] == m["steps"] > 200 and m["recorded_points"] == lines(cwd / "out" / "result.csv") - 1
+    assert lines(cwd / "out" / "step_times.csv") == m["steps"] + 1  # every step, and the header
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "fast", "2000"])
+def test_a_bad_factor_is_refused_before_anything_runs(cli_env, value, capsys):
+    assert main(["run", "--realtime", value, "--out", "bad"]) == 2
+    assert "--realtime" in capsys.readouterr().err and not (cli_env / "bad").exists()
