@@ -57,6 +57,8 @@ def test_simulate_writes_its_files_where_asked(cli_env):
     ({"max_memory_mb": 10}, ["--max-memory", "10"], "max_memory_mb: must be >= 64, got 10"),
     ({"scheme": "euler"}, ["--scheme", "euler"], "scheme: must be gauss-seidel or jacobi, got 'euler'"),
     ({"parameters": {"nodot": 1}}, ["--set", "nodot=1"], "parameters: expected 'FMU.VARIABLE', got 'nodot'"),
+    ({"realtime": 0}, ["--realtime", "0"], "realtime: must be > 0, got 0"),
+    ({"realtime": 5000}, ["--realtime", "5000"], "realtime: must be <= 1000, got 5000"),
 ])
 def test_a_bad_argument_is_the_command_lines_one_line_error_before_anything_runs(cli_env, capsys, kwargs, cli,
                                                                                    message):

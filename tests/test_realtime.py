@@ -34,11 +34,15 @@ def test_a_2_ms_frame_that_costs_3_ms_overruns_every_frame(cli_env, test_fmu):
     assert time.perf_counter() - t0 >= 1.5
 
 
-def test_a_cheap_2_ms_frame_never_overruns_by_its_own_work(cli_env):
-    assert main(["run", "--controller", "lqr", "--scenario", "small-step", "--step", "0.002", "--stop-time", "2",
-                 "--out", "cheap", "--realtime", "--no-figures"]) == 0
+def test_a_cheap_2_ms_frame_never_overruns_by_its_own_work_and_pacing_changes_no_result(cli_env):
+    common = ["run", "--controller", "lqr", "--scenario", "small-step", "--step", "0.002", "--stop-time", "2",
+              "--no-figures", "--record-every", "1"]
+    assert main([*common, "--out", "cheap", "--realtime"]) == 0
+    assert main([*common, "--out", "unpaced"]) == 0
     rt = realtime(cli_env / "cheap")
     assert rt["frames"] == 1000 and rt["overruns_over_budget"] == 0
+    # Every row, handed on a few at a time in the waits, is in result.csv, and the same bits as unpaced.
+    assert (cli_env / "cheap" / "result.csv").read_bytes() == (cli_env / "unpaced" / "result.csv").read_bytes()
     # Overruns beyond those are the machine's (the test's neighbours preempt the run): say how many.
     print(f"cheap frame: {rt['overruns']} overruns (all preempted), lateness p99 {rt['lateness']['p99_us']:.3g} µs")
 
@@ -77,3 +81,8 @@ def test_ctrl_c_stops_a_paced_run_like_any_other(scratch):
 def test_a_bad_factor_is_refused_before_anything_runs(cli_env, value, capsys):
     assert main(["run", "--realtime", value, "--out", "bad"]) == 2
     assert "--realtime" in capsys.readouterr().err and not (cli_env / "bad").exists()
+
+
+def test_a_step_time_bound_flag_without_a_bound_is_refused(cli_env, capsys):
+    assert main(["gate", "--controller", "lqr", "--max-V-err", "1", "--max-step-includes-max"]) == 2
+    assert "--max-step-includes-max needs at least one --max-step-us" in capsys.readouterr().err

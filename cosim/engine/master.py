@@ -511,6 +511,8 @@ class Master:
                      if timing or realtime is not None else None)
             pacer = Pacer(block, measured, intr) if realtime else None
             loop = self._compile_steps(plan, scheme == "jacobi", measured, pacer)
+            if pacer is not None:
+                pacer.warm()
             beacon.phase(STEPPING, start_time)
             status, reason, done = "ok", "", 0
             loop0 = time.perf_counter()

@@ -44,6 +44,8 @@ class Handing(Protocol):
 class Folding(Protocol):
     waiting: object
 
+    def warm(self) -> None: ...
+
     def fold_waiting(self) -> None: ...
 
     def unwritten(self) -> int: ...
@@ -121,6 +123,12 @@ class Pacer:
         while now < deadline:
             now = clock()
         return now
+
+    def warm(self) -> None:
+        """Do each kind of the waits' work once before the first deadline: a first call costs more than the
+        ones after it (first writes, numpy's first calls), and its cost is not known until it ran."""
+        self.block.hand(self.block.pending())
+        self.times.warm()
 
     def summary(self) -> dict:
         """How the pacer waited, for metrics.json."""

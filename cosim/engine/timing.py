@@ -147,6 +147,11 @@ class StepTimes:
         """The chunk row of one key, as a memoryview the loop stores into (cheaper than numpy's setitem)."""
         return memoryview(self.buffer[self.rows[key]])
 
+    def warm(self) -> None:
+        """Fold a chunk of zeros into a scratch copy: numpy's first calls are dear, and the first fold of a
+        paced run is done in the wait before a frame."""
+        StepTimes(self.fmus, self.realtime).fold(CHUNK, 0, 0.0, 1.0)
+
     def later(self, n: int, k_first: int, t0: float, step: float, half: int) -> None:
         """Fold this chunk later (`fold_waiting`), the one before it now if it is still waiting."""
         self.fold_waiting()

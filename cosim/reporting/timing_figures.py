@@ -45,7 +45,7 @@ def write_timing_figure(times: StepTimes, path: Path, title: str,
         late_ax, late_t_ax = axes[1]
         s = times.lateness.summary()
         _histogram(late_ax, lower, times.lateness.counts, f"p50 {s['p50_us']:.3g}, p99 {s['p99_us']:.3g}, "
-                                                          f"max {s['max_us']:.3g} µs")
+                                                          f"max {s['max_us']:.3g} µs", "frames")
         late_ax.set_title(f"frame start after its deadline (x{times.realtime:g} real time): "
                           f"{times.overruns} overrun(s), longest run {times.longest_overruns}", fontsize=10)
         t, largest, _ = times.lateness.envelope()
@@ -66,7 +66,7 @@ def write_timing_figure(times: StepTimes, path: Path, title: str,
     return [Path(path)]
 
 
-def _histogram(ax, lower_us: np.ndarray, counts: np.ndarray, label: str) -> None:
+def _histogram(ax, lower_us: np.ndarray, counts: np.ndarray, label: str, what: str = "steps") -> None:
     """Counts per logarithmic bin as steps over µs; the empty range left and right cut away."""
     used = np.flatnonzero(counts)
     if not len(used):
@@ -76,4 +76,4 @@ def _histogram(ax, lower_us: np.ndarray, counts: np.ndarray, label: str) -> None
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("µs")
-    ax.set_ylabel("steps")
+    ax.set_ylabel(what)
