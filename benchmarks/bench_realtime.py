@@ -36,10 +36,15 @@ class _Nothing:
     waiting = None
 
     def pending(self) -> int:
+        """No recorded rows wait."""
         return 0
 
     def unwritten(self) -> int:
+        """No step times wait."""
         return 0
+
+    def warm(self) -> None:
+        """Nothing to warm."""
 
 
 def empty_loop(frames: int, wait) -> np.ndarray:
@@ -54,6 +59,7 @@ def empty_loop(frames: int, wait) -> np.ndarray:
 
 
 def sleep_only(deadline: int) -> int:
+    """Sleep until the deadline; the clock on waking."""
     now = time.perf_counter_ns()
     if deadline > now:
         time.sleep((deadline - now) / 1e9)
@@ -61,6 +67,7 @@ def sleep_only(deadline: int) -> int:
 
 
 def sleep_then_spin(deadline: int, margin: int = 150_000) -> int:
+    """Sleep until `margin` ns before the deadline, then spin to it; the clock at the end."""
     clock = time.perf_counter_ns
     now = clock()
     if deadline - now > margin:
@@ -71,11 +78,13 @@ def sleep_then_spin(deadline: int, margin: int = 150_000) -> int:
 
 
 def line(name: str, late: np.ndarray) -> str:
+    """One row of part (1)."""
     return (f"  {name:<40} {np.percentile(late, 50):9.2f} {np.percentile(late, 99):9.2f} {late.max():9.0f} "
             f"{int((late > 50).sum()):>8}")
 
 
 def paced_run(controller: str, seconds: float, factor: float) -> dict:
+    """The metrics.json of `hfv-cosim run --realtime FACTOR` of the nominal scenario."""
     with tempfile.TemporaryDirectory(prefix="hfv-rt-") as tmp:
         subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--controller", controller, "--stop-time",
                         str(seconds), "--realtime", str(factor), "--no-figures", "--out", tmp], check=True,
@@ -84,6 +93,7 @@ def paced_run(controller: str, seconds: float, factor: float) -> dict:
 
 
 def main() -> int:
+    """Print parts (1) and (2) side by side."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=5000, help="frames of the empty loops (default 5000)")
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds of the paced runs")

@@ -81,7 +81,7 @@ def test_the_step_time_gate_fails_a_frame_that_never_fits_and_passes_a_generous_
     assert main([*common, "--max-step-us", "controller=2000", "--junit", "slow.xml"]) == 1
     _, cases = junit(cli_env / "slow.xml")
     message = cases[1].find("failure").get("message")
-    assert float(re.search(r"p99 (\d+) µs", message).group(1)) >= 3000 and "exceeds the bound of 2000" in message
+    assert float(re.search(r"p99 ([\d.]+) µs", message).group(1)) >= 3000 and "exceeds the bound of 2000" in message
     assert main([*common, "--max-step-us", "controller=1e6", "--max-step-us", "plant=1e6"]) == 0
 
 

@@ -12,7 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cosim.cli import main
+from cosim.engine import timing
 from cosim.engine.beacon import Beacon
+from cosim.engine.master import _Block
 from cosim.engine.timing import CHUNK, EDGES_NS, StepTimes, bin_of
 
 STEP_RATIO = 10 ** (1 / 40)  # one bin of the histogram
@@ -44,7 +46,7 @@ def test_percentiles_are_never_low_and_at_most_one_bin_high_and_the_extremes_exa
     channel = times.channels[("a", "doStep")]
     s = channel.summary()
     assert s["count"] == len(ns)
-    assert s["min_us"] * 1e3 == min(ns) and s["max_us"] * 1e3 == max(ns)
+    assert channel.min_ns == min(ns) and channel.max_ns == max(ns)
     assert s["max_at"] == pytest.approx(0.001 * ns.index(max(ns)))
     for q in (50, 99):
         exact = nearest_rank(ns, q)
@@ -93,8 +95,6 @@ def test_the_longest_run_of_overruns_is_counted_across_chunks(late, cuts):
 
 
 def test_the_rows_a_paced_run_handed_on_are_not_salvaged_twice():
-    from cosim.engine.master import _Block
-
     class Rows:
         def __init__(self):
             self.times = []
@@ -113,6 +113,19 @@ def test_the_rows_a_paced_run_handed_on_are_not_salvaged_twice():
     assert sink.times == [0.0, 1.0, 2.0] and list(salvaged) == [3.0, 4.0] and values.tolist() == [[3, -3], [4, -4]]
     block.hand(8)
     assert sink.times == [0.0, 1.0, 2.0, 3.0, 4.0] and len(beacon.pending_rows()[0]) == 0 and block.row == 0
+
+
+def test_a_long_run_s_envelope_stays_bounded_and_exact_per_block(monkeypatch):
+    monkeypatch.setattr(timing, "ENVELOPE_CAP", 16)
+    times = StepTimes(["a"])
+    ns = np.random.default_rng(1).integers(1, 10 ** 6, size=20_000)
+    fill(times, list(ns), [700, 5000, 5001])
+    t, top, mean = times.channels[("a", "doStep")].envelope()
+    b = times.env_block
+    assert len(t) <= 16 and b == 2048
+    assert np.array_equal(top * 1e3, [ns[i:i + b].max() for i in range(0, len(ns), b)])
+    assert np.allclose(mean * 1e3, [ns[i:i + b].mean() for i in range(0, len(ns), b)])
+    assert np.allclose(t, 0.001 * np.arange(0, len(ns), b))
 
 
 def test_a_controller_that_stalls_once_is_reported_with_that_step_and_its_time(cli_env, test_fmu, capsys):

@@ -25,6 +25,7 @@ CONTROLLERS = {
     "lqr": "LQR tracking controller with integral action, gains from the plant's linearization at trim",
 }
 DEFAULT_CONTROLLER = "sacd"
+CONTROLLER_INSTANCE = "controller"  # the system file's FMU (by instance name) that --controller takes the place of
 # Parameter values a controller name implies (a scenario's [parameters.controller] still wins).
 CONTROLLER_PARAMETERS = {"sacd": {"variant": "paper"}, "sacd-improved": {"variant": "improved"}}
 

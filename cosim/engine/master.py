@@ -40,7 +40,7 @@ from plant_fmu.fmi2_ctypes import (
 from plant_fmu import fmi2_ctypes, fmi3_ctypes
 from plant_fmu.fmi3_ctypes import bind as fmi3_bind
 
-from .beacon import ENDING, INITIALIZING, STEPPING, Beacon
+from .beacon import ENDING, HANDED, INITIALIZING, ROWS, STEPPING, Beacon
 from .fmu_library import release_python_state, remove_unpacked, unload
 from .interrupt import Interrupt
 from .pacing import Pacer
@@ -454,8 +454,9 @@ class Master:
             realtime: float | None = None, step_times: SeriesSink | None = None) -> RunResult:
         """Initialize every FMU, step the system from start_time to stop_time and return what was recorded.
 
-        Every recorded row goes to the sinks as the run goes (in blocks, at least once a
-        second) and to the returned series, which keeps at most `keep_rows` rows (thinned
+        Every recorded row goes to the sinks as the run goes (in blocks: when a block is full, and
+        between chunks of 512 steps once a second has passed since the last; a paced run hands them
+        on a few at a time in the waits before its frames) and to the returned series, which keeps at most `keep_rows` rows (thinned
         evenly beyond that; None: all). A Discard, an Error, Ctrl-C or `interrupt` ends the
         run early; the result then holds everything up to the last complete communication
         point, and why it ended. `beacon`: where the FMU and call in progress are written for
@@ -507,8 +508,8 @@ class Master:
                 sink.begin(plan.names)
             block = _Block(BLOCK_ROWS, plan.width, sinks, beacon)
             _record(plan.probes, block, start_time, beacon.slots)
-            measured = (StepTimes([st.fmu.name for st in plan.stages], realtime, step_times)
-                     if timing or realtime is not None else None)
+            measured = (StepTimes([st.fmu.name for st in plan.stages], realtime, step_times,
+                               last=(n_steps - 1, last_step)) if timing or realtime is not None else None)
             pacer = Pacer(block, measured, intr) if realtime else None
             loop = self._compile_steps(plan, scheme == "jacobi", measured, pacer)
             if pacer is not None:
@@ -543,6 +544,8 @@ class Master:
                     k = k_end
                     if progress:
                         progress(start_time + done * step, stop_time)
+                if pacer is not None and status == "ok":  # the last frame lasts its period, as the others
+                    pacer.pace(base + int((stop_time - start_time) * scale))
             except KeyboardInterrupt:
                 status, reason = "interrupted", "interrupted by the user"
             loop_time = time.perf_counter() - loop0
@@ -713,8 +716,10 @@ class Master:
             env["pace"], env["L"] = pacer.pace, times.row(("frame", "lateness"))
             env["O"], env["U"], env["cpu"] = times.row(("frame", "end_late")), times.row(("frame", "cpu")), \
                 time.thread_time_ns
-            start = ["j = k + at_j", "dl = base + int((t - t0) * scale)", "c = pace(dl)", "L[j] = c - dl",
-                     "u = cpu()"]
+            # The wait is the master's own work (mark 0: a death in it is not an FMU's); the chain of clock
+            # readings starts after the frame's bookkeeping, so that no FMU call is charged with it.
+            start = ["j = k + at_j", "mark[1] = 0", "dl = base + int((t - t0) * scale)", "s = pace(dl)",
+                     "L[j] = s - dl", "u = cpu()", "c = clk()"]
             # The frame's end after the next deadline, and the CPU time this thread spent in it (what it took
             # off the CPU, preempted or blocked, is not the frame's own cost).
             end = ["O[j] = clk() - base - int((t + dt - t0) * scale)", "U[j] = cpu() - u"]
@@ -725,7 +730,7 @@ class Master:
             rec += [f"mark[1] = {p.code}",
                     f"if r{i}({p.handle}, {p.vrs}, {p.n}, base_at + {8 * p.col}) > 1: "
                     f"block.values[row, {p.col}:{p.col + p.n}] = nan"]
-        rec += ["block.times[row] = t + dt", "row += 1", "block.row = row", "block.count[5] = row",
+        rec += ["block.times[row] = t + dt", "row += 1", "block.row = row", f"block.count[{ROWS}] = row",
                 "if row == block.size:", "    mark[1] = 0", "    block.flush()"]
         env["nan"] = math.nan
         lines = ["def steps(k0, k1, t0, h, n_steps, last_step, every, block, intr, mark, at, base, scale, at_j):",
@@ -823,7 +828,7 @@ def _record(probes: list[Probe], block: "_Block", t: float, mark) -> None:
             block.values[row, p.col:p.col + p.n] = math.nan
     block.times[row] = t
     block.row = row + 1
-    block.count[5] = row + 1
+    block.count[ROWS] = row + 1
     if block.row == block.size:
         mark[1] = 0
         block.flush()
@@ -849,7 +854,7 @@ class _Block:
             for sink in self.sinks:
                 sink.write(self.times[self.handed:self.row], self.values[self.handed:self.row])
         self.row = self.handed = 0
-        self.count[5] = self.count[8] = 0
+        self.count[ROWS] = self.count[HANDED] = 0
         self.last = time.perf_counter()
 
     def pending(self) -> int:
@@ -864,9 +869,9 @@ class _Block:
             sink.write(self.times[a:b], self.values[a:b])
         if b == self.row:
             self.row = self.handed = 0
-            self.count[5] = self.count[8] = 0
+            self.count[ROWS] = self.count[HANDED] = 0
         else:
-            self.handed = self.count[8] = b
+            self.handed = self.count[HANDED] = b
         self.last = time.perf_counter()
 
     def flush_if_due(self) -> None:

@@ -5,7 +5,7 @@ deadlines are absolute, so a late frame does not move the ones after it, and a l
 keep up falls further behind rather than hiding it.
 
 The wait sleeps (`time.sleep`, in slices of at most SLICE_NS so that Ctrl-C is seen) until a
-margin before the deadline, then spins on `time.perf_counter_ns`. The margin starts at SPIN_NS
+margin before the deadline, then spins on `time.perf_counter_ns`, also watching for Ctrl-C. The margin starts at SPIN_NS
 (2 ms) and grows to 5/4 of the latest wake-up seen so far (plus 20 µs), up to MAX_MARGIN_NS. On
 this project's virtual machine a sleep wakes 80-130 µs late as a rule and milliseconds late now
 and then (docs/master.md, "Timing and real-time mode"), so a wait of a 1 ms frame is spun
@@ -25,6 +25,8 @@ import ctypes
 import sys
 import time
 from typing import Protocol
+
+from .interrupt import Interrupt
 
 MAX_FACTOR = 1000.0  # the largest real-time factor a run takes (wall seconds per simulated second)
 SPIN_NS = 2_000_000  # the first margin: sleep until this long before a deadline, then spin
@@ -56,7 +58,8 @@ class Folding(Protocol):
 class Pacer:
     """The wait before each frame of a paced run (see the module doc)."""
 
-    def __init__(self, block: Handing, times: Folding, interrupt) -> None:
+    def __init__(self, block: Handing, times: Folding, interrupt: Interrupt) -> None:
+        """block: where the recorded rows wait; times: the step times to fold and write; interrupt: Ctrl-C."""
         self.block = block
         self.times = times
         self.intr = interrupt
@@ -120,15 +123,23 @@ class Pacer:
             now = after
             if now > deadline:
                 self.woke_late += 1
-        while now < deadline:
+        intr = self.intr
+        while now < deadline and not intr.requested:  # Ctrl-C or a time limit: the loop stops at once
             now = clock()
         return now
 
     def warm(self) -> None:
-        """Do each kind of the waits' work once before the first deadline: a first call costs more than the
-        ones after it (first writes, numpy's first calls), and its cost is not known until it ran."""
-        self.block.hand(self.block.pending())
+        """Do each kind of the waits' work once before the first deadline, and start each estimate of its cost
+        from what it took: a first call costs more than the ones after it (first writes, numpy's first calls),
+        and a cost is not known until the work ran."""
+        clock = self._clock
+        t0 = clock()
+        self.block.hand(self.block.pending())  # the row recorded at the start time
+        t1 = clock()
         self.times.warm()
+        t2 = clock()
+        self.piece_ns = self.series_ns = t1 - t0
+        self.fold_ns = t2 - t1
 
     def summary(self) -> dict:
         """How the pacer waited, for metrics.json."""

@@ -12,7 +12,8 @@ After every chunk they are folded into:
   cumulative count reaches it (nearest rank), clipped to [min, max]: it may read up to 6 % high
   (one bin, a factor 10^(1/40)) and never low;
 - the exact minimum and maximum, and the communication point where the maximum happened;
-- an envelope for figures: the largest and the mean value of every ENVELOPE steps.
+- an envelope for figures: the largest and the mean value of every ENVELOPE steps (at most
+  ENVELOPE_CAP values: in a longer run neighbouring blocks merge), so that memory is bounded too.
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ LOW_NS, DECADES = 10.0, 11  # 10 ns .. 1000 s
 EDGES_NS = LOW_NS * 10.0 ** (np.arange(1, BINS_PER_DECADE * DECADES + 1) / BINS_PER_DECADE)  # upper edges
 CHANNELS = ("doStep", "set/get")
 CHUNK = 512  # communication points per fold (the master's chunk between its flush checks)
-ENVELOPE = 64  # communication points per envelope value (CHUNK is a multiple of it)
+ENVELOPE = 64  # communication points per envelope value (CHUNK is a multiple of it), at first
+ENVELOPE_CAP = 8192  # envelope values at most (a run of 524288 steps and more: the blocks grow)
 METHOD = (f"histogram of {BINS_PER_DECADE} logarithmic bins per decade from {LOW_NS:g} ns; a percentile is the "
           "upper edge of the bin reaching its rank (at most one bin, 6 %, high); min and max exact")
 
@@ -49,27 +51,33 @@ class Channel:
     """One kind of duration (a row of its StepTimes): histogram, exact min and max, where the max was, envelope."""
 
     def __init__(self, owner: "StepTimes", i: int) -> None:
+        """Row i of owner's arrays."""
         self._owner, self._i = owner, i
 
     @property
     def counts(self) -> np.ndarray:
+        """Durations per histogram bin (upper edges EDGES_NS, then one bin beyond)."""
         return self._owner.counts[self._i]
 
     @property
     def n(self) -> int:
+        """Durations folded."""
         return self._owner.n
 
     @property
     def min_ns(self) -> float:
+        """The shortest duration [ns]."""
         return float(self._owner.lo[self._i])
 
     @property
     def max_ns(self) -> float:
+        """The longest duration [ns]."""
         return float(self._owner.hi[self._i])
 
     @property
     def max_at(self) -> float:
-        return float(self._owner.hi_at[self._i])  # the communication point whose call took the longest [s]
+        """The communication point whose call took the longest [s]."""
+        return float(self._owner.hi_at[self._i])
 
     def percentile(self, q: float) -> float:
         """The q-th percentile in ns (nearest rank): the upper edge of its bin, within [min, max]."""
@@ -90,19 +98,26 @@ class Channel:
                 "count": self.n}
 
     def envelope(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(first communication point [s], largest [µs], mean [µs]) of every ENVELOPE steps."""
+        """(first communication point [s], largest [µs], mean [µs]) of every block of steps (ENVELOPE steps, or
+        a multiple of it in a long run: at most ENVELOPE_CAP blocks)."""
         o = self._owner
         if not o.env_t:
             return np.zeros(0), np.zeros(0), np.zeros(0)
+        counts = np.concatenate(o.env_n)
         return (np.concatenate(o.env_t), np.concatenate([m[self._i] for m in o.env_max]) / 1e3,
-                np.concatenate([m[self._i] for m in o.env_mean]) / 1e3)
+                np.concatenate([m[self._i] for m in o.env_sum]) / counts / 1e3)
 
 
 class StepTimes:
     """Every FMU's channels (and a paced run's frames), and the chunk buffers the macro-step loop writes into."""
 
-    def __init__(self, fmu_names: list[str], realtime: float | None = None, series: SeriesSink | None = None):
+    def __init__(self, fmu_names: list[str], realtime: float | None = None, series: SeriesSink | None = None,
+                 last: tuple[int, float] | None = None):
+        """fmu_names: in the plan's order; realtime: the pacing factor of a paced run (None: not paced);
+        series: where every step's durations go, if anywhere; last: the index and length of the run's last
+        step (shorter than the others when the stop time is no multiple of the step), for its period."""
         self.fmus = list(fmu_names)
+        self.last = last
         self.realtime = realtime  # the pacing factor, or None
         self.pacing: dict = {}  # how the pacer waited (pacing.py), once the run ends
         keys = [(f, c) for f in self.fmus for c in CHANNELS]
@@ -125,9 +140,15 @@ class StepTimes:
         self.lo = np.full(r, np.iinfo(np.int64).max)
         self.hi = np.full(r, -1, dtype=np.int64)
         self.hi_at = np.full(r, math.nan)
+        # The envelope: per block of env_block steps, its index, first time, largest duration, sum and count; at most
+        # ENVELOPE_CAP blocks (beyond, neighbours merge and the blocks double).
+        self.env_block = ENVELOPE
+        self.env_id: list[np.ndarray] = []  # each block's index: its first step // env_block
         self.env_t: list[np.ndarray] = []
         self.env_max: list[np.ndarray] = []
-        self.env_mean: list[np.ndarray] = []
+        self.env_sum: list[np.ndarray] = []
+        self.env_n: list[np.ndarray] = []
+        self.env_len = 0
         first = (np.arange(r) * nbins)[:, None]
         self._offset = first - (BINS_PER_DECADE * round(math.log10(LOW_NS)) + 1)
         self._bounds = first, first + nbins - 1
@@ -153,9 +174,12 @@ class StepTimes:
         StepTimes(self.fmus, self.realtime).fold(CHUNK, 0, 0.0, 1.0)
 
     def later(self, n: int, k_first: int, t0: float, step: float, half: int) -> None:
-        """Fold this chunk later (`fold_waiting`), the one before it now if it is still waiting."""
+        """Fold this chunk later (`fold_waiting`), the one before it now if it is still waiting; and write the
+        per-step series now if more than a chunk of it waits (a run with no waits must not keep it all)."""
         self.fold_waiting()
         self.waiting = (n, k_first, t0, step, half)
+        if self.series is not None and self.unwritten() > CHUNK:
+            self.write_series()
 
     def fold_waiting(self) -> None:
         """Fold the chunk `later` left, if any."""
@@ -193,10 +217,7 @@ class StepTimes:
         if better.any():
             self.hi[better] = top[better]
             self.hi_at[better] = t0 + (k_first + where[better]) * step  # as the loop computes its t
-        starts = np.arange(0, n, ENVELOPE)
-        self.env_t.append(t0 + (k_first + starts) * step)
-        self.env_max.append(np.maximum.reduceat(data, starts, axis=1))
-        self.env_mean.append(np.add.reduceat(data, starts, axis=1) / np.diff(np.append(starts, n)))
+        self._add_envelope(data, k_first, t0, step)
         if self.realtime is not None:
             self._fold_frames(self.buffer[self.rows[("frame", "end_late")], cols],
                               self.buffer[self.rows[("frame", "cpu")], cols], k_first, t0, step)
@@ -204,6 +225,43 @@ class StepTimes:
             self._unwritten.append((t0 + (k_first + np.arange(n)) * step, self.buffer[:, cols].T / 1e3))
             if self.realtime is None:
                 self.write_series()
+
+    def _add_envelope(self, data: np.ndarray, k_first: int, t0: float, step: float) -> None:
+        """Blocks of env_block steps, aligned on multiples of it from the first step (chunks start on multiples
+        of CHUNK); a block a chunk leaves unfinished is completed by the next."""
+        n = data.shape[1]
+        b = self.env_block
+        starts = np.unique(np.concatenate([[0], np.arange(-k_first % b, n, b)]))
+        ids = (k_first + starts) // b
+        top = np.maximum.reduceat(data, starts, axis=1)
+        total = np.add.reduceat(data, starts, axis=1)
+        count = np.diff(np.append(starts, n))
+        if self.env_id and self.env_id[-1][-1] == ids[0]:  # the last block goes on
+            self.env_max[-1][:, -1] = np.maximum(self.env_max[-1][:, -1], top[:, 0])
+            self.env_sum[-1][:, -1] += total[:, 0]
+            self.env_n[-1][-1] += count[0]
+            starts, ids, top, total, count = starts[1:], ids[1:], top[:, 1:], total[:, 1:], count[1:]
+        if len(ids):
+            self.env_id.append(ids)
+            self.env_t.append(t0 + (k_first + starts) * step)
+            self.env_max.append(top)
+            self.env_sum.append(total)
+            self.env_n.append(count)
+            self.env_len += len(ids)
+        if self.env_len > ENVELOPE_CAP:
+            self._halve_envelope()
+
+    def _halve_envelope(self) -> None:
+        """Merge neighbouring envelope blocks two by two: the envelope keeps its bound, at half the resolution."""
+        ids = np.concatenate(self.env_id) // 2
+        t, top, total, n = (np.concatenate(x, axis=-1) for x in (self.env_t, self.env_max, self.env_sum, self.env_n))
+        first = np.flatnonzero(np.diff(np.concatenate([[-1], ids])))
+        self.env_id, self.env_t = [ids[first]], [t[first]]
+        self.env_max = [np.maximum.reduceat(top, first, axis=1)]
+        self.env_sum = [np.add.reduceat(total, first, axis=1)]
+        self.env_n = [np.add.reduceat(n, first)]
+        self.env_len = len(first)
+        self.env_block *= 2
 
     def unwritten(self) -> int:
         """Rows of the per-step series folded and not yet written."""
@@ -223,13 +281,18 @@ class StepTimes:
                 rows -= n
 
     def _fold_frames(self, over: np.ndarray, cpu: np.ndarray, k_first: int, t0: float, step: float) -> None:
+        """Count a chunk's overruns (over: the frame's end after its period, ns), those over budget (cpu: the
+        frame's CPU time, ns) and the runs of consecutive overruns; where the worst one was."""
         n = len(over)
+        budget = np.full(n, step * self.realtime * 1e9)
+        if self.last is not None and k_first <= self.last[0] < k_first + n:
+            budget[self.last[0] - k_first] = self.last[1] * self.realtime * 1e9
         late = over > 0
         self.frames += n
         self.overruns += int(np.count_nonzero(late))
         # Over budget: the frame's own CPU time exceeded its period, so it would have overrun on a machine
         # that gave it a core of its own; the other overruns started late or lost the CPU (preempted, blocked).
-        self.over_budget += int(np.count_nonzero(late & (cpu > step * self.realtime * 1e9)))
+        self.over_budget += int(np.count_nonzero(late & (cpu > budget)))
         i = int(over.argmax())
         if over[i] > self.worst_over_ns:
             self.worst_over_ns, self.worst_over_at = float(over[i]), t0 + (k_first + i) * step
@@ -263,8 +326,8 @@ class StepTimes:
                 "wall_s": wall_s, "target_wall_s": target, **self.pacing,
                 "wall_error": (wall_s - target) / target if target > 0 else math.nan}
 
-    def envelopes(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """'fmu.doStep', 'fmu.set/get' (and 'frame.lateness') -> (largest, mean) of every ENVELOPE steps in µs."""
+    def envelopes(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """'fmu.doStep', 'fmu.set/get' (and 'frame.lateness') -> Channel.envelope: (time, largest, mean)."""
         out = {f"{f}.{c}": ch.envelope() for (f, c), ch in self.channels.items()}
         if self.realtime is not None:
             out["frame.lateness"] = self.lateness.envelope()

@@ -23,6 +23,7 @@ import numpy as np
 from fmpy.util import read_csv
 
 from ..config import catalog
+from ..config.catalog import CONTROLLER_INSTANCE
 from ..config.scenario import load_scenario
 from ..engine.interrupt import INTERRUPT, Interrupt
 from ..engine.master import ConfigError
@@ -33,7 +34,6 @@ from .isolation import run_child
 COLUMNS = ("controller", "status", "reason", "{t}_err_min", "{t}_err_max", "iae_{t}", "rms_{t}",
            "{c}_rms_dev", "{c}_variation", "{c}_saturated_time", "us_per_step", "real_time_factor")
 # The controller FMU's doStep wall time (metrics.json's step_timing): what its frame costs, beside what it achieves.
-CONTROLLER = "controller"  # the FMU the compared controllers take the place of
 STEP_COLUMNS = {"step_p50_us": "p50_us", "step_p99_us": "p99_us", "step_max_us": "max_us"}
 
 
@@ -138,9 +138,10 @@ def comparison_row(entry: Entry, trackings, commands) -> dict:
         for n in names:
             k = key.format(t=n, c=n)
             row[k] = m.get(k, math.nan)
-    step = ((m.get("step_timing") or {}).get(CONTROLLER) or {}).get("doStep") or {}
+    step = ((m.get("step_timing") or {}).get(CONTROLLER_INSTANCE) or {}).get("doStep") or {}
     for column, key in STEP_COLUMNS.items():
-        row[column] = step.get(key, math.nan)
+        value = step.get(key)  # None: metrics.json's null, a run that timed no step
+        row[column] = float(value) if isinstance(value, (int, float)) else math.nan
     return row
 
 

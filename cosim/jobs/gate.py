@@ -57,7 +57,8 @@ def cases(metrics: dict, bounds: dict[str, float]) -> list[Case]:
 def step_cases(metrics: dict, bounds: dict[str, float], with_max: bool = False) -> list[Case]:
     """For each FMU NAME with a bound X [µs]: its doStep p99 (and with_max, its max) <= X.
 
-    A run that died or ended early is judged on the steps it made, if any; its own case fails already."""
+    A run that ended early (a Discard, an Error, Ctrl-C) is judged on the steps it made; one whose
+    process died left no timing, and its bounds are skipped (the run's own case fails already)."""
     timing = metrics.get("step_timing") or {}
     out = []
     for name, bound in bounds.items():
@@ -71,8 +72,8 @@ def step_cases(metrics: dict, bounds: dict[str, float], with_max: bool = False) 
         worst = max(s["p99_us"], s["max_us"]) if with_max else s["p99_us"]
         ok = math.isfinite(worst) and worst <= bound
         verdict = "within" if ok else "exceeds"
-        out.append(Case(what, ok, f"{name} doStep p50 {s['p50_us']:.4g} µs, p99 {s['p99_us']:.4g} µs, max "
-                                  f"{s['max_us']:.4g} µs at t = {s['max_at']:.6g} s over {s['count']} steps: "
+        out.append(Case(what, ok, f"{name} doStep p50 {s['p50_us']:.1f} µs, p99 {s['p99_us']:.1f} µs, max "
+                                  f"{s['max_us']:.1f} µs at t = {s['max_at']:.6g} s over {s['count']} steps: "
                                   f"{verdict} the bound of {bound:g} µs{'' if with_max else ' (p99)'}"))
     return out
 

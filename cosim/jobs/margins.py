@@ -248,7 +248,7 @@ def find_margins(scenario: str = "small-step", controller: str = "lqr", channels
                                                       overrides)
     linear_loop = None
     if linear:
-        controller_fmu = master.fmus.get("controller")
+        controller_fmu = master.fmus.get(catalog.CONTROLLER_INSTANCE)
         if controller_fmu is None or any(v not in controller_fmu.vars for v in LQR_GAINS):
             raise ConfigError(f"--linear: the controller of {sc.system.path} is no LQR controller (it needs the "
                               f"gains {LQR_GAINS[0]} ...); the linear cross-check is for the LQR loop")

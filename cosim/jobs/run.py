@@ -121,8 +121,8 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                                                              f"{csv_path.name}.part", **about})
     csv = CsvStream(csv_path)
     times_csv = CsvStream(out_dir / STEP_TIMES, value_format="%.3f") if step_times else None  # µs to the ns
-    for stale in (csv.part, csv_path, *((times_csv.part, times_csv.path) if times_csv else ())):
-        stale.unlink(missing_ok=True)  # an earlier run's rows must not pass for this one's
+    for stale in (csv.part, csv_path, out_dir / STEP_TIMES, out_dir / f"{STEP_TIMES}.part", out_dir / TIMING_FIGURE):
+        stale.unlink(missing_ok=True)  # an earlier run's rows and timing must not pass for this one's
     stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
     sup = Supervised(limits, interrupt, progress=_time_progress(progress, sc.stop_time),
                      columns=len(master.record)) if limits else None

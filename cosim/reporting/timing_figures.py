@@ -1,5 +1,5 @@
 """The figure of a run's step timing (step_times.png): every FMU's doStep histogram and its step time against
-simulated time; for a paced run also the frames' lateness."""
+simulated time (the largest of every block of steps); for a paced run also the frames' lateness."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..engine.timing import EDGES_NS, ENVELOPE, StepTimes
+from ..engine.timing import EDGES_NS, StepTimes
 from .results import atomic_file
 
 FILE = "step_times.png"
@@ -24,7 +24,6 @@ def write_timing_figure(times: StepTimes, path: Path, title: str,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-
     paced = times.realtime is not None
     fig, axes = plt.subplots(2 if paced else 1, 2, figsize=(11, 6.8 if paced else 3.8), squeeze=False)
     lower = np.concatenate([[EDGES_NS[0] / 10 ** (1 / 40)], EDGES_NS]) / 1e3  # bin edges in µs
@@ -35,7 +34,7 @@ def write_timing_figure(times: StepTimes, path: Path, title: str,
         _histogram(hist_ax, lower, channel.counts, f"{name}: p50 {s['p50_us']:.3g}, p99 {s['p99_us']:.3g}, "
                                                    f"max {s['max_us']:.3g} µs")
         t, largest, mean = channel.envelope()
-        time_ax.plot(t, largest, lw=0.9, label=f"{name} (largest of {ENVELOPE} steps)")
+        time_ax.plot(t, largest, lw=0.9, label=f"{name} (largest of {times.env_block} steps)")
     hist_ax.set_title("doStep wall time per FMU (histogram of every step)", fontsize=10)
     time_ax.set_title("doStep wall time against simulated time", fontsize=10)
     time_ax.set_xlabel("simulated time [s]")
@@ -50,7 +49,7 @@ def write_timing_figure(times: StepTimes, path: Path, title: str,
                           f"{times.overruns} overrun(s), longest run {times.longest_overruns}", fontsize=10)
         t, largest, _ = times.lateness.envelope()
         late_t_ax.plot(t, np.maximum(largest, 1e-3), lw=0.9, color="tab:red",
-                       label=f"largest of {ENVELOPE} frames")
+                       label=f"largest of {times.env_block} frames")
         late_t_ax.set_yscale("log")
         late_t_ax.set_xlabel("simulated time [s]")
         late_t_ax.set_ylabel("lateness [µs]")
