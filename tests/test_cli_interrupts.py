@@ -193,3 +193,22 @@ def test_ctrl_c_stops_a_campaign_and_the_same_command_resumes_it(scratch):
     finish(proc, expected=0)
     rows = [json.loads(x) for x in (cwd / "camp" / "runs.jsonl").read_text().splitlines()]
     assert sorted(r["index"] for r in rows) == list(range(5))  # each run once: nothing lost, nothing twice
+
+
+def test_a_slow_controller_s_rows_still_reach_the_file_about_once_a_flush_interval(scratch, test_fmu):
+    cwd, env = scratch
+    part = cwd / "out" / "result.csv.part"
+    fmu = test_fmu("hfv_test_slow_controller")  # 3 ms of CPU time per step: 512 steps take more than 1.5 s
+    proc = start(cwd, env, "run", "--controller", str(fmu), "--scenario", "small-step", "--stop-time", "1e6",
+                 "--record-every", "1", "--no-figures", "--out", "out")
+    wait_for(lambda: lines(part) > 1, proc=proc)
+    grew, size = [time.monotonic()], part.stat().st_size
+    while time.monotonic() - grew[0] < 5.0:
+        time.sleep(0.02)
+        if part.stat().st_size != size:
+            size = part.stat().st_size
+            grew.append(time.monotonic())
+    proc.kill()
+    proc.communicate(timeout=60)
+    # Chunks of steps last about a quarter of a second, so a flush comes within that of being due.
+    assert len(grew) >= 4 and max(np.diff(grew)) <= FLUSH_SECONDS + 0.45, np.diff(grew)

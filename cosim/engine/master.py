@@ -47,6 +47,9 @@ from .pacing import Pacer
 from .recording import BLOCK_ROWS, FLUSH_SECONDS, SeriesKeeper, Sink
 from .timing import CHUNK, SeriesSink, StepTimes
 
+FIRST_CHUNK = 64  # steps of the first chunk, before the cost of a step is known
+CHUNK_SECONDS = 0.25  # about how long a chunk lasts (at most CHUNK steps): flush, progress and fold come between
+
 SCHEMES = ("gauss-seidel", "jacobi")
 
 
@@ -455,9 +458,9 @@ class Master:
         """Initialize every FMU, step the system from start_time to stop_time and return what was recorded.
 
         Every recorded row goes to the sinks as the run goes (in blocks: when a block is full, and
-        between chunks of 512 steps once a second has passed since the last; a paced run hands them
-        on a few at a time in the waits before its frames) and to the returned series, which keeps at most `keep_rows` rows (thinned
-        evenly beyond that; None: all). A Discard, an Error, Ctrl-C or `interrupt` ends the
+        between chunks of steps, about a quarter of a second each, once a second has passed since the
+        last; a paced run hands them on a few at a time in the waits before its frames) and to the
+        returned series, which keeps at most `keep_rows` rows (thinned evenly beyond that; None: all). A Discard, an Error, Ctrl-C or `interrupt` ends the
         run early; the result then holds everything up to the last complete communication
         point, and why it ended. `beacon`: where the FMU and call in progress are written for
         a supervising process (cosim/engine/supervisor.py); None: memory of this process.
@@ -520,10 +523,10 @@ class Master:
             # Frame k is due at base + (t_k - start) * scale ns (pacing.py).
             base, scale = time.perf_counter_ns(), (realtime or 0.0) * 1e9
             try:
-                k = 0
+                k, half, size = 0, 0, FIRST_CHUNK
                 while k < n_steps:  # the flush, progress and timing's fold come between chunks
-                    k_end = min(n_steps, k + CHUNK)
-                    half = (k // CHUNK) % 2  # timing's chunk rows: the loop writes one half while the other waits
+                    k_end = min(n_steps, k + size)
+                    chunk0 = time.perf_counter()
                     failure, done = loop(k, k_end, start_time, step, n_steps, last_step, record_every, block, intr,
                                          beacon.slots, beacon.reals, base, scale, half * CHUNK - k)
                     if pacer is not None:  # folded in the wait before a frame
@@ -541,6 +544,11 @@ class Master:
                     beacon.slots[1] = 0
                     if pacer is None:  # a paced run hands its rows on in the waits
                         block.flush_if_due()
+                    # Timing's chunk rows: the loop writes one half while the other waits for its fold. The next
+                    # chunk lasts about CHUNK_SECONDS, so that slow FMUs do not hold back the flush and progress.
+                    half = 1 - half
+                    per_step = (time.perf_counter() - chunk0) / max(1, k_end - k)
+                    size = max(1, min(CHUNK, int(CHUNK_SECONDS / per_step) if per_step > 0 else CHUNK))
                     k = k_end
                     if progress:
                         progress(start_time + done * step, stop_time)

@@ -5,7 +5,7 @@ call made on it in one macro step, the record's excepted). In a run paced to the
 (`--realtime`) a third kind: each frame's `lateness`, the time from its deadline to its start.
 
 The macro-step loop reads the clock (`time.perf_counter_ns`, integer nanoseconds) after every
-FMI call, chained, and stores each step's durations in a preallocated chunk of CHUNK steps.
+FMI call, chained, and stores each step's durations in a preallocated chunk of up to CHUNK steps.
 After every chunk they are folded into:
 - a fixed histogram: 40 logarithmic bins per decade from 10 ns to 1000 s (440 bins, 3.5 KB per
   channel, whatever the run's length). A percentile is the upper edge of the bin where the
@@ -27,7 +27,7 @@ BINS_PER_DECADE = 40
 LOW_NS, DECADES = 10.0, 11  # 10 ns .. 1000 s
 EDGES_NS = LOW_NS * 10.0 ** (np.arange(1, BINS_PER_DECADE * DECADES + 1) / BINS_PER_DECADE)  # upper edges
 CHANNELS = ("doStep", "set/get")
-CHUNK = 512  # communication points per fold (the master's chunk between its flush checks)
+CHUNK = 512  # communication points per fold at most (the master's chunks between its flush checks)
 ENVELOPE = 64  # communication points per envelope value (CHUNK is a multiple of it), at first
 ENVELOPE_CAP = 8192  # envelope values at most (a run of 524288 steps and more: the blocks grow)
 METHOD = (f"histogram of {BINS_PER_DECADE} logarithmic bins per decade from {LOW_NS:g} ns; a percentile is the "
