@@ -31,6 +31,7 @@ from .jobs.campaign import run_campaign, tls_security
 from .jobs.compare import compare
 from .jobs.contract_check import smoke_violations, violations
 from .jobs.gate import Case, cases, step_cases, write_junit
+from .reporting.durations import duration
 from .jobs.margins import CHANNELS, check_margins, find_margins, margin_case_names
 from .jobs.run import prepare, run_scenario
 from .jobs.ssp import README, export_ssp
@@ -51,8 +52,8 @@ class _Parser(argparse.ArgumentParser):
     """argparse with the project's contract: a bad option is one line and exit 2."""
 
     def error(self, message: str):
-        self.exit(EXIT_USAGE, f"hfv-cosim: error: {self.prog.removeprefix('hfv-cosim').strip() or 'usage'}: "
-                              f"{message}\n")
+        command = self.prog.removeprefix("hfv-cosim").strip()
+        self.exit(EXIT_USAGE, f"hfv-cosim: error: {command + ': ' if command else ''}{message}\n")
 
 
 def _number(kind: type, low: float | None = None, strict: bool = False, high: float | None = None):
@@ -194,17 +195,25 @@ def _summary(out) -> str:
 def _timing_lines(m: dict) -> list[str]:
     """Each FMU's doStep p50/p99/max, and a paced run's lateness and overruns, for the run's summary."""
     timing = m.get("step_timing") or {}
-    lines = [f"  {'doStep [µs]':<22} {'p50':>9} {'p99':>9} {'max':>9}  at t [s]"] if timing else []
+    lines = [f"  {'doStep':<22} {'p50':>9} {'p99':>9} {'max':>9}  at t [s]"] if timing else []
     for fmu, channels in timing.items():
         s = channels["doStep"]
-        lines.append(f"  {fmu:<22} {s['p50_us']:9.3g} {s['p99_us']:9.3g} {s['max_us']:9.3g}  {s['max_at']:.6g}")
+        if s["count"]:
+            lines.append(f"  {fmu:<22} {duration(s['p50_us']):>9} {duration(s['p99_us']):>9} "
+                         f"{duration(s['max_us']):>9}  {s['max_at']:.6g}")
     rt = m.get("realtime")
-    if rt:
+    if rt and rt["frames"]:
         late = rt["lateness"]
-        lines.append(f"  real time x{rt['factor']:g}: frame lateness p50 {late['p50_us']:.3g} µs, p99 "
-                     f"{late['p99_us']:.3g} µs, max {late['max_us']:.3g} µs; {rt['overruns']} of {rt['frames']} "
-                     f"frames overran (longest run {rt['longest_overrun_run']}); wall {rt['wall_s']:.4g} s for "
-                     f"{rt['target_wall_s']:.4g} s ({100 * rt['wall_error']:+.2f} %)")
+        worst = (f", worst {duration(rt['worst_overrun_us'])} late at t = {rt['worst_overrun_at']:.6g} s"
+                 if rt["overruns"] else "")
+        lines += [f"  paced x{rt['factor']:g} ({rt['factor']:g} wall s per simulated s): frame start after its "
+                  f"deadline p50 {duration(late['p50_us'])}, p99 {duration(late['p99_us'])}, max "
+                  f"{duration(late['max_us'])}",
+                  f"  {rt['overruns']} of {rt['frames']} frames overran (longest run {rt['longest_overrun_run']}"
+                  f"{worst}); {rt['overruns_over_budget']} over budget (their own CPU time exceeded the period), "
+                  f"{rt['late_by_the_wait']} made late by the master's wait",
+                  f"  paced loop {rt['wall_s']:.4f} s of wall time for {rt['target_wall_s']:.4g} s "
+                  f"({100 * rt['wall_error']:+.3f} %)"]
     return lines
 
 
@@ -337,13 +346,18 @@ def cmd_gate(args: argparse.Namespace) -> int:
     step_bounds = {}
     for item in args.max_step_us or []:
         name, sep, value = item.partition("=")
+        name = name.strip()
+        if sep and not name:
+            raise CliError(f"--max-step-us {item}: the FMU name is missing (NAME=MICROSECONDS, e.g. controller=500)")
         try:
-            step_bounds[name.strip()] = float(value)
+            bound = float(value)
         except ValueError:
             raise CliError(f"--max-step-us expects NAME=MICROSECONDS, e.g. controller=500, got '{item}'") from None
-        if not sep or not name.strip() or not (math.isfinite(step_bounds[name.strip()])
-                                               and step_bounds[name.strip()] > 0):
+        if not (math.isfinite(bound) and bound > 0):
             raise CliError(f"--max-step-us expects NAME=MICROSECONDS with a positive number, got '{item}'")
+        if name in step_bounds:
+            raise CliError(f"--max-step-us {name} is given twice ({step_bounds[name]:g} and {bound:g} µs)")
+        step_bounds[name] = bound
     if args.max_step_includes_max and not step_bounds:
         raise CliError("--max-step-includes-max needs at least one --max-step-us NAME=X")
     margins = args.min_gain_margin_db is not None or args.min_delay_margin_ms is not None

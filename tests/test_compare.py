@@ -78,9 +78,9 @@ def test_a_bad_scenario_fails_before_any_run(cli_env, capsys):
 def test_each_controller_s_step_time_is_tabled_beside_its_tracking(comparison):
     _, out, rows = comparison
     for name in ("sacd", "nbc", "lqr"):
-        p50, p99, worst = (float(rows[name][c]) for c in ("step_p50_us", "step_p99_us", "step_max_us"))
+        p50, p99, worst = (float(rows[name][c]) for c in ("controller_doStep_p50_us", "controller_doStep_p99_us", "controller_doStep_max_us"))
         assert 0 < p50 <= p99 <= worst
-    assert float(rows["nbc"]["step_p50_us"]) > float(rows["lqr"]["step_p50_us"])  # 243 rules against a matrix
-    assert rows["CrashingController"]["step_p50_us"] == "nan"  # it died: no timing came back
+    assert float(rows["nbc"]["controller_doStep_p50_us"]) > float(rows["lqr"]["controller_doStep_p50_us"])  # 243 rules against a matrix
+    assert rows["CrashingController"]["controller_doStep_p50_us"] == "nan"  # it died: no timing came back
     table = (out / "comparison.md").read_text()
     assert "controller step p50 / p99 / max [µs]" in table

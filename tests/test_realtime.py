@@ -54,7 +54,7 @@ def test_ten_paced_seconds_take_ten_wall_seconds_within_2_percent(cli_env, capsy
     assert abs(rt["wall_s"] - 10.0) <= 0.02 * 10.0, rt
     assert (cli_env / "paced" / "step_times.png").exists()
     out = capsys.readouterr().out
-    assert "real time x1: frame lateness p50" in out
+    assert "paced x1 (1 wall s per simulated s): frame start after its deadline p50" in out
 
 
 def test_a_factor_stretches_the_wall_time(cli_env):

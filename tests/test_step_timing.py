@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -143,4 +144,4 @@ def test_a_controller_that_stalls_once_is_reported_with_that_step_and_its_time(c
     assert rows["controllerdoStep_us"].max() == pytest.approx(s["max_us"], abs=1e-3)
     assert (cli_env / "stall" / "step_times.png").stat().st_size > 10_000
     out = capsys.readouterr().out
-    assert "doStep [µs]" in out and "step_times.png" in out
+    assert re.search(r"\n  controller .* ms  0\.2\n", out) and "step_times.png" in out  # its max, in ms, and when

@@ -339,6 +339,30 @@ def test_the_good_controllers_still_pass_a_margins_gate(controller, scratch, sha
     assert suite.get("errors") == suite.get("failures") == suite.get("skipped") == "0" and len(cases) == 5
 
 
+def test_an_oom_kill_of_another_process_is_not_taken_for_the_child_s(tmp_path):
+    """Two test workers at once: one's OOM kill in a memory cgroup must not make the other's SIGKILL an OOM."""
+    from cosim.engine.supervisor import OomWatch
+
+    group = _memory_cgroup(tmp_path.name, 64 << 20)
+    if group is None:
+        pytest.skip("no writable memory cgroup on this machine (needs root and the memory controller)")
+    for_bystander, for_hog = OomWatch(), OomWatch()
+    bystander = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        hog = subprocess.Popen(["sh", "-c", f'echo $$ > {group / "cgroup.procs"} && exec "$@"', "sh", sys.executable,
+                                "-c", "x = []\nwhile True: x.append(bytearray(1 << 20))"])
+        assert hog.wait(timeout=120) == -signal.SIGKILL  # the kernel's OOM killer, in the small cgroup
+    finally:
+        bystander.kill()
+        bystander.wait()
+        _remove_cgroup(group)
+    if for_bystander._kmsg is None:
+        for_bystander.close()
+        for_hog.close()
+        pytest.skip("the kernel log cannot be read here: only the system-wide count of OOM kills is known")
+    assert not for_bystander.killed(bystander.pid) and for_hog.killed(hog.pid)
+
+
 def _memory_cgroup(name: str, limit: int) -> Path | None:
     """A memory cgroup with this limit (v2, else v1), or None where none can be made."""
     for root, file in ((Path("/sys/fs/cgroup"), "memory.max"), (Path("/sys/fs/cgroup/memory"),

@@ -14,6 +14,7 @@ so a macro step costs the FMI calls and little else.
 from __future__ import annotations
 
 import ctypes
+import gc
 import math
 import shutil
 import time
@@ -517,6 +518,10 @@ class Master:
             loop = self._compile_steps(plan, scheme == "jacobi", measured, pacer)
             if pacer is not None:
                 pacer.warm()
+                # A collection of the cyclic garbage collector scans every object it tracks: those of the FMUs'
+                # start-up too, a millisecond or more. Frozen, they are left out while the run is paced.
+                gc.collect()
+                gc.freeze()
             beacon.phase(STEPPING, start_time)
             status, reason, done = "ok", "", 0
             loop0 = time.perf_counter()
@@ -557,6 +562,8 @@ class Master:
             except KeyboardInterrupt:
                 status, reason = "interrupted", "interrupted by the user"
             loop_time = time.perf_counter() - loop0
+            if pacer is not None:
+                gc.unfreeze()
             end_time = stop_time if done == n_steps and status == "ok" else start_time + done * step
             beacon.phase(ENDING, end_time)
             block.flush()

@@ -316,7 +316,7 @@ class Supervised:
     def wait(self) -> Outcome:
         """Watch the child to its end; its delivered value and/or how it died. A work that raised is re-raised
         here (as it was when it pickles, else as ChildFailed)."""
-        oom_before = _oom_kills()
+        oom_watch = OomWatch()
         t0 = time.monotonic()
         deadline = t0 + self.limits.timeout if self.limits.timeout else math.inf
         limit_kb = self.limits.max_memory_mb * 1024 if self.limits.max_memory_mb else math.inf
@@ -383,6 +383,8 @@ class Supervised:
                 os.close(pidfd)
             if self.interrupt is not None:
                 self.interrupt.forget(self._forward)
+            if sys.exc_info()[0] is not None:  # leaving with an exception: no classification will read it
+                oom_watch.close()
         if self.proc is not None:
             self.proc.returncode = os.waitstatus_to_exitcode(status)
         peak_kb = max(peak_kb, float(usage.ru_maxrss) if usage else 0.0)
@@ -394,7 +396,8 @@ class Supervised:
         if stopping is not None:
             outcome.ending = stopping
         elif not delivered:
-            outcome.ending = self._classify(status, oom_before)
+            outcome.ending = self._classify(status, oom_watch)
+        oom_watch.close()
         if outcome.ending is not None:
             e = outcome.ending
             e.final = self.beacon.read()
@@ -448,12 +451,12 @@ class Supervised:
         except OSError:
             return ""
 
-    def _classify(self, status: int, oom_before: int) -> Ending:
+    def _classify(self, status: int, oom_watch: "OomWatch") -> Ending:
         reading = self.beacon.read()
         if os.WIFSIGNALED(status):
             sig = os.WTERMSIG(status)
             if sig == signal.SIGKILL and not self._killed_by_us:
-                if _oom_kills() > oom_before:
+                if oom_watch.killed(self.pid):
                     return Ending("out of memory", f"the kernel's OOM killer ended {self.what} (SIGKILL)", reading)
                 return Ending("crashed", f"{self.what} was killed (SIGKILL) from outside hfv-cosim", reading)
             return Ending("crashed", f"{self.what} died of {signal_name(sig)} (signal {sig})", reading)
@@ -569,6 +572,50 @@ def _private_kb(pid: int) -> float:
             return float(sum(int(line.split()[1]) for line in f if line.startswith(("Private_Clean:", "Private_Dirty:"))))
     except (OSError, ValueError, IndexError):
         return _resident_kb(pid)
+
+
+class OomWatch:
+    """Did the kernel's OOM killer kill a given process since this watch began?
+
+    The kernel log says which process it killed ("Killed process PID"): read from /dev/kmsg where this
+    process may (root, most CI machines), it is exact. Elsewhere the system-wide count of OOM kills is
+    all there is, and another process killed meanwhile (a neighbour in a memory cgroup) counts too."""
+
+    def __init__(self) -> None:
+        self._count = _oom_kills()
+        self._kmsg: int | None = None
+        try:
+            self._kmsg = os.open("/dev/kmsg", os.O_RDONLY | os.O_NONBLOCK)
+            os.lseek(self._kmsg, 0, os.SEEK_END)
+        except OSError:
+            self.close()
+
+    def killed(self, pid: int) -> bool:
+        """Whether `pid` was OOM-killed since the watch began (the watch is then closed)."""
+        try:
+            if self._kmsg is None:
+                return _oom_kills() > self._count
+            mark = f"Killed process {pid} ".encode()
+            for _ in range(1 << 16):  # the records since the start; the log is a ring of bounded size
+                try:
+                    record = os.read(self._kmsg, 8192)
+                except BlockingIOError:
+                    return False
+                except BrokenPipeError:  # records overwritten before they were read: go on with the next
+                    continue
+                if not record:
+                    return False
+                if mark in record:
+                    return True
+            return _oom_kills() > self._count
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Release the kernel log (once; again does nothing)."""
+        if self._kmsg is not None:
+            os.close(self._kmsg)
+            self._kmsg = None
 
 
 def _oom_kills() -> int:

@@ -34,6 +34,16 @@ METHOD = (f"histogram of {BINS_PER_DECADE} logarithmic bins per decade from {LOW
           "upper edge of the bin reaching its rank (at most one bin, 6 %, high); min and max exact")
 
 
+def round_up(x: float, digits: int = 4) -> float:
+    """x to `digits` significant digits, rounded up: a bin's edge to the precision it means, never lower."""
+    if not (math.isfinite(x) and x > 0):
+        return x
+    y = float(f"{x:.{digits}g}")
+    if y < x:
+        y = float(f"{y + 10.0 ** (math.floor(math.log10(y)) - digits + 1):.{digits}g}")
+    return y
+
+
 def bin_of(ns: np.ndarray) -> np.ndarray:
     """The histogram bin of each duration: i such that EDGES_NS[i-1] < ns <= EDGES_NS[i] (0 below the range, the
     last bin beyond it). Computed, not searched: a search of 440 edges costs three times as much."""
@@ -93,9 +103,10 @@ class Channel:
         if self.n == 0:
             return {"min_us": math.nan, "p50_us": math.nan, "p99_us": math.nan, "max_us": math.nan,
                     "max_at": math.nan, "count": 0}
-        return {"min_us": self.min_ns / 1e3, "p50_us": self.percentile(50) / 1e3,
-                "p99_us": self.percentile(99) / 1e3, "max_us": self.max_ns / 1e3, "max_at": self.max_at,
-                "count": self.n}
+        top = self.max_ns / 1e3
+        return {"min_us": self.min_ns / 1e3, "p50_us": min(round_up(self.percentile(50) / 1e3), top),
+                "p99_us": min(round_up(self.percentile(99) / 1e3), top), "max_us": top,
+                "max_at": round(self.max_at, 9), "count": self.n}
 
     def envelope(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(first communication point [s], largest [µs], mean [µs]) of every block of steps (ENVELOPE steps, or
@@ -322,7 +333,7 @@ class StepTimes:
                 "overruns_over_budget": self.over_budget,
                 "longest_overrun_run": self.longest_overruns,
                 "worst_overrun_us": self.worst_over_ns / 1e3 if self.overruns else 0.0,
-                "worst_overrun_at": self.worst_over_at if self.overruns else math.nan,
+                "worst_overrun_at": round(self.worst_over_at, 9) if self.overruns else math.nan,
                 "wall_s": wall_s, "target_wall_s": target, **self.pacing,
                 "wall_error": (wall_s - target) / target if target > 0 else math.nan}
 

@@ -17,6 +17,7 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from ..engine.supervisor import DIED
+from ..reporting.durations import duration
 from ..reporting.results import atomic_file
 
 
@@ -72,8 +73,8 @@ def step_cases(metrics: dict, bounds: dict[str, float], with_max: bool = False) 
         worst = max(s["p99_us"], s["max_us"]) if with_max else s["p99_us"]
         ok = math.isfinite(worst) and worst <= bound
         verdict = "within" if ok else "exceeds"
-        out.append(Case(what, ok, f"{name} doStep p50 {s['p50_us']:.1f} µs, p99 {s['p99_us']:.1f} µs, max "
-                                  f"{s['max_us']:.1f} µs at t = {s['max_at']:.6g} s over {s['count']} steps: "
+        out.append(Case(what, ok, f"{name} doStep p50 {duration(s['p50_us'])}, p99 {duration(s['p99_us'])}, max "
+                                  f"{duration(s['max_us'])} at t = {s['max_at']:.6g} s over {s['count']} steps: "
                                   f"{verdict} the bound of {bound:g} µs{'' if with_max else ' (p99)'}"))
     return out
 

@@ -120,7 +120,8 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     write_json(metrics_path, {"status": "running", "reason": f"the run had not ended; rows so far are in "
                                                              f"{csv_path.name}.part", **about})
     csv = CsvStream(csv_path)
-    times_csv = CsvStream(out_dir / STEP_TIMES, value_format="%.3f") if step_times else None  # µs to the ns
+    # µs to the ns; the communication points to the digits they have (t0 + k step carries float noise)
+    times_csv = CsvStream(out_dir / STEP_TIMES, value_format="%.3f", time_format="%.10g") if step_times else None
     for stale in (csv.part, csv_path, out_dir / STEP_TIMES, out_dir / f"{STEP_TIMES}.part", out_dir / TIMING_FIGURE):
         stale.unlink(missing_ok=True)  # an earlier run's rows and timing must not pass for this one's
     stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
@@ -183,7 +184,10 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                            stop=lambda: interrupt.presses > pressed)
     if figures:
         files += write_timing_figure(result.timing, out_dir / TIMING_FIGURE,
-                                     f"{sc.name}, {sc.controller}: step timing", stop=lambda: interrupt.presses > pressed)
+                                     f"{sc.name}, {sc.controller}: step timing" + (f", paced x{realtime:g}"
+                                                                                    if realtime else ""),
+                                     frame_us=sc.step * (realtime or 1.0) * 1e6,
+                                     stop=lambda: interrupt.presses > pressed)
     return RunOutput(result, metrics, files, interrupted=interrupt.requested)
 
 

@@ -35,19 +35,20 @@ def atomic_file(path: Path | str, mode: str = "w") -> Iterator[IO]:
 class CsvStream:
     """result.csv written as the run goes: `PATH.part` while running, renamed to PATH by `finish`."""
 
-    def __init__(self, path: Path | str, value_format: str = "%.17g"):
+    def __init__(self, path: Path | str, value_format: str = "%.17g", time_format: str = "%.17g"):
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
         self._f = None
         self._fmt = ""
-        self._value_format = value_format  # of the columns after time (which keeps every digit)
+        self._value_format = value_format  # of the columns after time
+        self._time_format = time_format
 
     def begin(self, names: list[str]) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = open(self.part, "w")
         self._f.write(",".join(["time", *names]) + "\n")
         self._f.flush()
-        self._fmt = ",".join(["%.17g"] + [self._value_format] * len(names))
+        self._fmt = ",".join([self._time_format] + [self._value_format] * len(names))
 
     def write(self, times: np.ndarray, values: np.ndarray) -> None:
         fmt = self._fmt

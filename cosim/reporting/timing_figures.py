@@ -14,9 +14,10 @@ from .results import atomic_file
 FILE = "step_times.png"
 
 
-def write_timing_figure(times: StepTimes, path: Path, title: str,
+def write_timing_figure(times: StepTimes, path: Path, title: str, frame_us: float | None = None,
                         stop: Callable[[], bool] = lambda: False) -> list[Path]:
-    """Draw `times` into `path`; returns [path], or [] if there was nothing measured or `stop()` said so."""
+    """Draw `times` into `path`, with the frame period `frame_us` marked; returns [path], or [] if there was nothing
+    measured or `stop()` said so."""
     if times is None or stop() or not any(ch.n for ch in times.channels.values()):
         return []
     import matplotlib  # heavy: imported on use
@@ -36,6 +37,10 @@ def write_timing_figure(times: StepTimes, path: Path, title: str,
         t, largest, mean = channel.envelope()
         time_ax.plot(t, largest, lw=0.9, label=f"{name} (largest of {times.env_block} steps)")
     hist_ax.set_title("doStep wall time per FMU (histogram of every step)", fontsize=10)
+    if frame_us:
+        for ax in (hist_ax, time_ax):
+            (ax.axvline if ax is hist_ax else ax.axhline)(frame_us, color="k", ls="--", lw=0.8,
+                                                          label=f"frame period {frame_us:g} µs")
     time_ax.set_title("doStep wall time against simulated time", fontsize=10)
     time_ax.set_xlabel("simulated time [s]")
     time_ax.set_ylabel("µs")
@@ -52,7 +57,7 @@ def write_timing_figure(times: StepTimes, path: Path, title: str,
                        label=f"largest of {times.env_block} frames")
         late_t_ax.set_yscale("log")
         late_t_ax.set_xlabel("simulated time [s]")
-        late_t_ax.set_ylabel("lateness [µs]")
+        late_t_ax.set_ylabel("µs")
         late_t_ax.set_title("lateness against simulated time", fontsize=10)
     for ax in axes.ravel():
         ax.grid(True, alpha=0.3, which="both")

@@ -1,0 +1,15 @@
+"""Durations as a person reads them: in the unit that suits their size."""
+
+from __future__ import annotations
+
+import math
+
+
+def duration(us: float) -> str:
+    """A duration given in µs, in the unit that reads best: '812 ns', '17.8 µs', '3.25 ms', '1.2 s'."""
+    if not math.isfinite(us):
+        return "-"
+    for scale, unit in ((1e6, "s"), (1e3, "ms"), (1.0, "µs")):
+        if abs(us) >= scale:
+            return f"{us / scale:.3g} {unit}"
+    return f"{us * 1e3:.3g} ns"
