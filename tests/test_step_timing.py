@@ -116,6 +116,30 @@ def test_the_rows_a_paced_run_handed_on_are_not_salvaged_twice():
     assert sink.times == [0.0, 1.0, 2.0, 3.0, 4.0] and len(beacon.pending_rows()[0]) == 0 and block.row == 0
 
 
+def test_a_piece_goes_to_one_sink_at_a_time_and_counts_as_handed_once_on_disk():
+    class Rows:
+        def __init__(self, durable: bool):
+            self.durable, self.times = durable, []
+
+        def write(self, times, values):
+            self.times += list(times)
+
+    disk, memory = Rows(True), Rows(False)
+    beacon = Beacon.shared(1)
+    block = _Block(16, 1, [disk, memory], beacon)  # the durable sink is handed rows last, whatever the order
+    for i in range(3):
+        block.times[block.row], block.values[block.row] = float(i), (i,)
+        block.row += 1
+        block.count[5] = block.row
+    block.hand_next(2)
+    assert memory.times == [0.0, 1.0] and disk.times == [] and len(beacon.pending_rows()[0]) == 3
+    block.hand_next(2)
+    assert disk.times == [0.0, 1.0] and list(beacon.pending_rows()[0]) == [2.0] and block.pending() == 1
+    block.hand_next(2)  # a piece begun and a flush: the other sink gets it too, nothing twice
+    block.flush()
+    assert memory.times == disk.times == [0.0, 1.0, 2.0] and block.pending() == 0
+
+
 def test_a_long_run_s_envelope_stays_bounded_and_exact_per_block(monkeypatch):
     monkeypatch.setattr(timing, "ENVELOPE_CAP", 16)
     times = StepTimes(["a"])

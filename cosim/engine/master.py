@@ -851,20 +851,30 @@ def _record(probes: list[Probe], block: "_Block", t: float, mark) -> None:
 
 class _Block:
     """The rows recorded since the last hand-over to the sinks: a preallocated buffer in the beacon, where a
-    supervisor finds them if this process dies before they were handed on (else in private memory)."""
+    supervisor finds them if this process dies before they were handed on (else in private memory).
+
+    A paced run hands them on in pieces (`hand_next`): a few rows to one sink at a time, the sinks that keep
+    rows on disk (`durable`) last, so that rows count as handed on (slot 8) as soon as they are there."""
 
     def __init__(self, size: int, width: int, sinks: list[Sink], beacon: Beacon):
-        self.size, self.width, self.sinks = size, width, sinks
+        self.size, self.width = size, width
+        self.sinks = sorted(sinks, key=lambda sink: bool(getattr(sink, "durable", False)))
         self.count = beacon.slots  # slot 5: rows in the block, for the supervisor
         arrays = beacon.block(size, width)
         self.times, self.values = arrays if arrays is not None else (np.zeros(size), np.zeros((size, width)))
         self.address = self.values.ctypes.data
         self.row = 0
         self.handed = 0  # rows at the start already handed on (slot 8 of the beacon)
+        self.piece: list[int] | None = None  # rows a .. b-1 on their way: [a, b, the next sink]
         self.last = time.perf_counter()
 
     def flush(self) -> None:
         """Hand every row not yet handed on to the sinks; the block starts empty."""
+        if self.piece is not None:
+            a, b, i = self.piece
+            for sink in self.sinks[i:]:
+                sink.write(self.times[a:b], self.values[a:b])
+            self.handed, self.piece = b, None
         if self.row > self.handed:
             for sink in self.sinks:
                 sink.write(self.times[self.handed:self.row], self.values[self.handed:self.row])
@@ -873,21 +883,35 @@ class _Block:
         self.last = time.perf_counter()
 
     def pending(self) -> int:
-        """Rows recorded and not yet handed on."""
+        """Rows recorded and not yet handed on to every sink."""
         return self.row - self.handed
 
-    def hand(self, rows: int) -> None:
-        """Hand the next `rows` rows (at most) to the sinks and keep the others: a paced run's idle work."""
-        a = self.handed
-        b = min(self.row, a + rows)
-        for sink in self.sinks:
-            sink.write(self.times[a:b], self.values[a:b])
+    def hand_next(self, rows: int) -> None:
+        """One piece of a paced run's idle work: the next `rows` rows (at most) to the next sink."""
+        if self.piece is None:
+            if self.row == self.handed:
+                return
+            self.piece = [self.handed, min(self.row, self.handed + rows), 0]
+        a, b, i = self.piece
+        self.sinks[i].write(self.times[a:b], self.values[a:b])
+        if i + 1 < len(self.sinks):
+            self.piece[2] = i + 1
+            return
+        self.piece = None
         if b == self.row:
             self.row = self.handed = 0
             self.count[ROWS] = self.count[HANDED] = 0
         else:
             self.handed = self.count[HANDED] = b
         self.last = time.perf_counter()
+
+    def hand(self, rows: int) -> None:
+        """Hand the next `rows` rows (at most) to every sink."""
+        if self.row == self.handed and self.piece is None:
+            return
+        self.hand_next(rows)
+        while self.piece is not None:
+            self.hand_next(rows)
 
     def flush_if_due(self) -> None:
         if time.perf_counter() - self.last >= FLUSH_SECONDS:

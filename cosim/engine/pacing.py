@@ -33,7 +33,9 @@ SPIN_NS = 2_000_000  # the first margin: sleep until this long before a deadline
 MAX_MARGIN_NS = 20_000_000  # the margin grows no further (a preemption, not a sleep's wake-up)
 GUARD_NS = 50_000  # a piece of rows is handed on only with this much room beyond twice its cost
 SLICE_NS = 50_000_000  # the longest single sleep: Ctrl-C is seen within this
-PIECE_ROWS = 8  # rows handed to the sinks at a time while waiting
+PIECE_ROWS = 8  # rows handed to a sink at a time while waiting
+HAND_AFTER_NS = 250_000_000  # fewer rows than a piece wait at most about this long
+FOLD_ROWS = 2  # histogram rows of the step times folded at a time while waiting
 PR_SET_TIMERSLACK = 29  # prctl(2)
 
 
@@ -42,13 +44,15 @@ class Handing(Protocol):
 
     def hand(self, rows: int) -> None: ...
 
+    def hand_next(self, rows: int) -> None: ...
+
 
 class Folding(Protocol):
     waiting: object
 
     def warm(self) -> None: ...
 
-    def fold_waiting(self) -> None: ...
+    def fold_waiting(self, rows: int | None = None) -> None: ...
 
     def unwritten(self) -> int: ...
 
@@ -64,7 +68,8 @@ class Pacer:
         self.times = times
         self.intr = interrupt
         self.piece_ns = 0  # what handing over one piece costs, about: the room a piece needs
-        self.fold_ns = 0  # what folding a chunk of step times costs, about
+        self.fold_ns = 0  # what folding a piece of a chunk of step times costs, about
+        self._handed_at = 0  # the clock when rows were last handed on
         self.series_ns = 0  # what writing a piece of the per-step series (step_times.csv) costs
         self.margin_ns = SPIN_NS
         self.sleeps = 0
@@ -86,14 +91,13 @@ class Pacer:
         # The cost estimates follow a slower piece of work at once and fall by 1/16 at every frame that did
         # not do it (or did it faster): one preempted piece must not stop that work for good.
         times = self.times
-        if times.waiting is not None:
-            if deadline - now > GUARD_NS + 2 * self.fold_ns:
-                times.fold_waiting()
-                after = clock()
-                self.fold_ns = max(after - now, 15 * self.fold_ns // 16)
-                now = after
-            else:
-                self.fold_ns = 15 * self.fold_ns // 16
+        if times.waiting is not None and deadline - now <= GUARD_NS + 2 * self.fold_ns:
+            self.fold_ns = 15 * self.fold_ns // 16
+        while times.waiting is not None and deadline - now > GUARD_NS + 2 * self.fold_ns:
+            times.fold_waiting(FOLD_ROWS)
+            after = clock()
+            self.fold_ns = max(after - now, 15 * self.fold_ns // 16)
+            now = after
         if times.unwritten() and deadline - now <= GUARD_NS + 2 * self.series_ns:
             self.series_ns = 15 * self.series_ns // 16
         while times.unwritten() and deadline - now > GUARD_NS + 2 * self.series_ns:
@@ -102,10 +106,14 @@ class Pacer:
             self.series_ns = max(after - now, 15 * self.series_ns // 16)
             now = after
         block = self.block
-        if block.pending() and deadline - now <= GUARD_NS + 2 * self.piece_ns:
+        # Rows go on PIECE_ROWS at a time, each piece to one sink after the other (a sink's call costs much
+        # the same for one row as for eight); a few rows wait at most about HAND_AFTER_NS for company.
+        due = block.pending() >= PIECE_ROWS or (block.pending() and now - self._handed_at > HAND_AFTER_NS)
+        if due and deadline - now <= GUARD_NS + 2 * self.piece_ns:
             self.piece_ns = 15 * self.piece_ns // 16
-        while block.pending() and deadline - now > GUARD_NS + 2 * self.piece_ns:
-            block.hand(PIECE_ROWS)
+        while due and block.pending() and deadline - now > GUARD_NS + 2 * self.piece_ns:
+            block.hand_next(PIECE_ROWS)
+            self._handed_at = now
             after = clock()
             self.piece_ns = max(after - now, 15 * self.piece_ns // 16)
             now = after

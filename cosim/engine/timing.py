@@ -185,18 +185,29 @@ class StepTimes:
         StepTimes(self.fmus, self.realtime).fold(CHUNK, 0, 0.0, 1.0)
 
     def later(self, n: int, k_first: int, t0: float, step: float, half: int) -> None:
-        """Fold this chunk later (`fold_waiting`), the one before it now if it is still waiting; and write the
+        """Fold this chunk later (`fold_waiting`), what is left of the one before it now; and write the
         per-step series now if more than a chunk of it waits (a run with no waits must not keep it all)."""
         self.fold_waiting()
-        self.waiting = (n, k_first, t0, step, half)
+        if n > 0:
+            self.waiting = [n, k_first, t0, step, half, 0]  # ..., the next histogram row to fold
         if self.series is not None and self.unwritten() > CHUNK:
             self.write_series()
 
-    def fold_waiting(self) -> None:
-        """Fold the chunk `later` left, if any."""
-        if self.waiting is not None:
-            args, self.waiting = self.waiting, None
-            self.fold(*args)
+    def fold_waiting(self, rows: int | None = None) -> None:
+        """Fold the next `rows` histogram rows of the chunk `later` left (None: all that is left of it); the
+        last piece also does the rest of the fold."""
+        if self.waiting is None:
+            return
+        n, k_first, t0, step, half, r0 = self.waiting
+        r1 = self.histogrammed if rows is None else min(self.histogrammed, r0 + rows)
+        if r0 < r1:
+            self._fold_rows(r0, r1, n, k_first, t0, step, half)
+            self.waiting[5] = r1
+        elif r0 >= self.histogrammed:
+            self.waiting = None
+            self._fold_rest(n, k_first, t0, step, half)
+        if rows is None and self.waiting is not None:
+            self.fold_waiting()
 
     def finish(self) -> None:
         """Fold what waits and write every row of the series: the run has ended."""
@@ -210,25 +221,34 @@ class StepTimes:
         k = k_first, ...
 
         All channels at once, in as few array operations as the bins, the count, the extremes and the
-        envelope need: a paced run folds in the wait before a frame, where each one costs."""
+        envelope need. A paced run folds in the waits before its frames, FOLD_ROWS rows at a time
+        (`later`, `fold_waiting`)."""
         if n <= 0:
             return
-        cols = slice(half * CHUNK, half * CHUNK + n)
-        r = self.histogrammed
-        data = self.buffer[:r, cols]
-        # bin_of for every row at once, each row's bins after the rows before it
+        self._fold_rows(0, self.histogrammed, n, k_first, t0, step, half)
+        self._fold_rest(n, k_first, t0, step, half)
+
+    def _fold_rows(self, r0: int, r1: int, n: int, k_first: int, t0: float, step: float, half: int) -> None:
+        """Histogram rows r0 .. r1-1: their bins, minimum and maximum."""
+        data = self.buffer[r0:r1, half * CHUNK:half * CHUNK + n]
+        nbins = self.counts.shape[1]
+        # bin_of for these rows at once, each row's bins after the rows before it
         index = np.ceil(np.log10(np.maximum(data, 1)) * BINS_PER_DECADE).astype(np.int64)
-        index += self._offset
-        np.clip(index, *self._bounds, out=index)
-        self.counts += np.bincount(index.ravel(), minlength=self.counts.size).reshape(self.counts.shape)
-        self.n += n
-        np.minimum(self.lo, data.min(axis=1), out=self.lo)
+        index += self._offset[r0:r1] - r0 * nbins
+        np.clip(index, self._bounds[0][r0:r1] - r0 * nbins, self._bounds[1][r0:r1] - r0 * nbins, out=index)
+        self.counts[r0:r1] += np.bincount(index.ravel(), minlength=(r1 - r0) * nbins).reshape(r1 - r0, nbins)
+        np.minimum(self.lo[r0:r1], data.min(axis=1), out=self.lo[r0:r1])
         top, where = data.max(axis=1), data.argmax(axis=1)
-        better = top > self.hi
+        better = top > self.hi[r0:r1]
         if better.any():
-            self.hi[better] = top[better]
-            self.hi_at[better] = t0 + (k_first + where[better]) * step  # as the loop computes its t
-        self._add_envelope(data, k_first, t0, step)
+            self.hi[r0:r1][better] = top[better]
+            self.hi_at[r0:r1][better] = t0 + (k_first + where[better]) * step  # as the loop computes its t
+
+    def _fold_rest(self, n: int, k_first: int, t0: float, step: float, half: int) -> None:
+        """The count, the envelope, a paced run's frames and the series' rows of a folded chunk."""
+        cols = slice(half * CHUNK, half * CHUNK + n)
+        self.n += n
+        self._add_envelope(self.buffer[:self.histogrammed, cols], k_first, t0, step)
         if self.realtime is not None:
             self._fold_frames(self.buffer[self.rows[("frame", "end_late")], cols],
                               self.buffer[self.rows[("frame", "cpu")], cols], k_first, t0, step)

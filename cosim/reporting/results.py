@@ -35,6 +35,8 @@ def atomic_file(path: Path | str, mode: str = "w") -> Iterator[IO]:
 class CsvStream:
     """result.csv written as the run goes: `PATH.part` while running, renamed to PATH by `finish`."""
 
+    durable = True  # what it is given is on disk: a master hands it rows last (cosim/engine/master.py, _Block)
+
     def __init__(self, path: Path | str, value_format: str = "%.17g", time_format: str = "%.17g"):
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
