@@ -175,8 +175,9 @@ def _parse_sets(items: list[str] | None) -> dict[str, dict]:
 
 def _summary(out) -> str:
     m = out.metrics
-    lines = [f"{m['scenario']} with {m['controller']}, {m['scheme']}, step {m['step']:g} s: {m['status']}"
-             + (f" ({m['reason']})" if m["reason"] else "")]
+    reason = m["reason"]
+    lines = [f"{m['scenario']} with {m['controller']}, {m['scheme']}, step {m['step']:g} s: "
+             + (reason if reason.startswith(m["status"]) else f"{m['status']} ({reason})" if reason else m["status"])]
     lines.append(f"  {'metric':<22} {'value':>14}")
     rows = []
     for key in m:

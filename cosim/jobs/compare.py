@@ -162,9 +162,11 @@ def write_comparison(sc, entries: list[Entry], out_dir: Path) -> list[Path]:
     w.writerows(rows)
     with atomic_file(out_dir / "comparison.csv") as f:
         f.write(buf.getvalue())
+    ran = next((e.metrics for e in entries if "stop_time" in e.metrics and "step" in e.metrics), {})
+    step, stop, scheme = ran.get("step", sc.step), ran.get("stop_time", sc.stop_time), ran.get("scheme", sc.scheme)
     lines = [f"# {sc.name}: controllers side by side", "",
-             f"{sc.description}. Step {sc.step:g} s (unless overridden), scheme {sc.scheme}, same plant and master "
-             "for every controller; each ran in its own process.", ""]
+             f"{sc.description}. As run: step {step:g} s, to t = {stop:g} s, scheme {scheme}, same plant and "
+             "master for every controller; each ran in its own process.", ""]
     head = ["controller", "status"] + [f"{t.name}~ [{t.unit}]" for t in trackings] + \
            [f"int abs({t.name}~)" for t in trackings] + [f"RMS {t.name}~" for t in trackings] + \
            [f"{c.name} RMS dev." for c in commands] + [f"{c.name} sat. [s]" for c in commands] + ["µs/step"] + \
