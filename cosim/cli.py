@@ -196,7 +196,8 @@ def _summary(out) -> str:
 def _timing_lines(m: dict) -> list[str]:
     """Each FMU's doStep p50/p99/max, and a paced run's lateness and overruns, for the run's summary."""
     timing = m.get("step_timing") or {}
-    lines = [f"  {'doStep':<22} {'p50':>9} {'p99':>9} {'max':>9}  at t [s]"] if timing else []
+    timed = any(channels["doStep"]["count"] for channels in timing.values())
+    lines = [f"  {'doStep':<22} {'p50':>9} {'p99':>9} {'max':>9}  at t [s]"] if timed else []
     for fmu, channels in timing.items():
         s = channels["doStep"]
         if s["count"]:
@@ -213,8 +214,9 @@ def _timing_lines(m: dict) -> list[str]:
                   f"  {rt['overruns']} of {rt['frames']} frames overran (longest run {rt['longest_overrun_run']}"
                   f"{worst}); {rt['overruns_over_budget']} over budget (their own CPU time exceeded the period), "
                   f"{rt['late_by_the_wait']} made late by the master's wait",
-                  f"  paced loop {rt['wall_s']:.4f} s of wall time for {rt['target_wall_s']:.4g} s "
-                  f"({100 * rt['wall_error']:+.3f} %)"]
+                  f"  paced loop {rt['wall_s']:.4f} s of wall time for {rt['target_wall_s']:.4g} s"
+                  + (f" ({100 * rt['wall_error']:+.3f} %)" if isinstance(rt["wall_error"], float)
+                     and math.isfinite(rt["wall_error"]) else " (stopped early)")]
     return lines
 
 

@@ -86,3 +86,28 @@ def test_a_bad_factor_is_refused_before_anything_runs(cli_env, value, capsys):
 def test_a_step_time_bound_flag_without_a_bound_is_refused(cli_env, capsys):
     assert main(["gate", "--controller", "lqr", "--max-V-err", "1", "--max-step-includes-max"]) == 2
     assert "--max-step-includes-max needs at least one --max-step-us" in capsys.readouterr().err
+
+
+def test_a_paced_run_in_this_process_leaves_the_garbage_collector_as_it_found_it(build_dir):
+    import gc
+
+    from cosim.jobs.run import prepare
+
+    if gc.get_freeze_count():
+        pytest.skip("objects of this process are frozen already")
+    sc, master = prepare("small-step", controller="lqr", build_dir=build_dir)
+
+    def boom(done: float, total: float) -> None:
+        raise RuntimeError("a caller's progress callback fails")
+
+    assert master.run(0.1, sc.step, realtime=1.0).status == "ok" and gc.get_freeze_count() == 0
+    with pytest.raises(RuntimeError, match="progress callback"):
+        master.run(0.1, sc.step, realtime=1.0, progress=boom)
+    assert gc.get_freeze_count() == 0
+
+
+def test_durations_read_in_the_unit_that_suits_them():
+    from cosim.reporting.durations import duration
+
+    assert [duration(x) for x in (0.0282, 0.9996, 17.84, 999.7, 3162.3, 999_999, 1.5e6, float("nan"))] == [
+        "28.2 ns", "1 µs", "17.8 µs", "1 ms", "3.16 ms", "1 s", "1.5 s", "-"]

@@ -516,10 +516,12 @@ class Master:
                                last=(n_steps - 1, last_step)) if timing or realtime is not None else None)
             pacer = Pacer(block, measured, intr) if realtime else None
             loop = self._compile_steps(plan, scheme == "jacobi", measured, pacer)
+            # A collection of the cyclic garbage collector scans every object it tracks: those of the FMUs'
+            # start-up too, a millisecond or more. Frozen, they are left out while the run is paced; unfrozen
+            # after it unless someone else had frozen objects (a supervisor before its fork, a caller's own).
+            thaw = pacer is not None and gc.get_freeze_count() == 0
             if pacer is not None:
                 pacer.warm()
-                # A collection of the cyclic garbage collector scans every object it tracks: those of the FMUs'
-                # start-up too, a millisecond or more. Frozen, they are left out while the run is paced.
                 gc.collect()
                 gc.freeze()
             beacon.phase(STEPPING, start_time)
@@ -547,8 +549,7 @@ class Master:
                     if done == n_steps and done % record_every:
                         _record(plan.probes, block, stop_time, beacon.slots)
                     beacon.slots[1] = 0
-                    if pacer is None:  # a paced run hands its rows on in the waits
-                        block.flush_if_due()
+                    block.flush_if_due()  # a paced run hands its rows on in the waits: due only if it cannot
                     # Timing's chunk rows: the loop writes one half while the other waits for its fold. The next
                     # chunk lasts about CHUNK_SECONDS, so that slow FMUs do not hold back the flush and progress.
                     half = 1 - half
@@ -561,9 +562,10 @@ class Master:
                     pacer.pace(base + int((stop_time - start_time) * scale))
             except KeyboardInterrupt:
                 status, reason = "interrupted", "interrupted by the user"
+            finally:
+                if thaw:
+                    gc.unfreeze()
             loop_time = time.perf_counter() - loop0
-            if pacer is not None:
-                gc.unfreeze()
             end_time = stop_time if done == n_steps and status == "ok" else start_time + done * step
             beacon.phase(ENDING, end_time)
             block.flush()

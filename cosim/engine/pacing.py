@@ -134,7 +134,7 @@ class Pacer:
         intr = self.intr
         while now < deadline and not intr.requested:  # Ctrl-C or a time limit: the loop stops at once
             now = clock()
-        return now
+        return max(now, deadline)  # a frame started early by Ctrl-C is not early: it is the last
 
     def warm(self) -> None:
         """Do each kind of the waits' work once before the first deadline, and start each estimate of its cost

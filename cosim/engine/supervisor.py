@@ -391,13 +391,15 @@ class Supervised:
         seconds = time.monotonic() - t0
         outcome = Outcome(peak_memory_mb=peak_kb / 1024)
         delivered = self.beacon.read().delivered
-        if self.proc is None and delivered:
-            outcome.value = self._load()
-        if stopping is not None:
-            outcome.ending = stopping
-        elif not delivered:
-            outcome.ending = self._classify(status, oom_watch)
-        oom_watch.close()
+        try:
+            if self.proc is None and delivered:
+                outcome.value = self._load()  # re-raises what the work raised
+            if stopping is not None:
+                outcome.ending = stopping
+            elif not delivered:
+                outcome.ending = self._classify(status, oom_watch)
+        finally:
+            oom_watch.close()
         if outcome.ending is not None:
             e = outcome.ending
             e.final = self.beacon.read()
@@ -578,8 +580,13 @@ class OomWatch:
     """Did the kernel's OOM killer kill a given process since this watch began?
 
     The kernel log says which process it killed ("Killed process PID"): read from /dev/kmsg where this
-    process may (root, most CI machines), it is exact. Elsewhere the system-wide count of OOM kills is
-    all there is, and another process killed meanwhile (a neighbour in a memory cgroup) counts too."""
+    process may (root, most CI machines), it tells a neighbour's OOM kill from the child's. The kernel
+    sends the SIGKILL before it writes that line, so when the system-wide count of OOM kills grew and
+    the line is not there yet, the watch waits for it up to RECORD_WAIT seconds. Where the log cannot be
+    read, the count is all there is, and another process killed meanwhile counts too. (In a PID
+    namespace the log carries the host's PIDs: there a child's OOM kill reads as a SIGKILL from outside.)"""
+
+    RECORD_WAIT = 0.2
 
     def __init__(self) -> None:
         self._count = _oom_kills()
@@ -595,21 +602,35 @@ class OomWatch:
         try:
             if self._kmsg is None:
                 return _oom_kills() > self._count
-            mark = f"Killed process {pid} ".encode()
-            for _ in range(1 << 16):  # the records since the start; the log is a ring of bounded size
-                try:
-                    record = os.read(self._kmsg, 8192)
-                except BlockingIOError:
-                    return False
-                except BrokenPipeError:  # records overwritten before they were read: go on with the next
-                    continue
-                if not record:
-                    return False
-                if mark in record:
+            mark, others = f"Killed process {pid} ".encode(), 0
+            give_up = time.monotonic() + self.RECORD_WAIT
+            while True:
+                found, kills = self._read_kills(mark)
+                if found:
                     return True
-            return _oom_kills() > self._count
+                others += kills
+                if _oom_kills() - self._count <= others or time.monotonic() > give_up:
+                    return False  # every OOM kill since the start was another process's (or its line is late)
+                time.sleep(0.01)
         finally:
             self.close()
+
+    def _read_kills(self, mark: bytes) -> tuple[bool, int]:
+        """Read the kernel log's new records: whether one has `mark`, and how many OOM kills they report."""
+        kills = 0
+        for _ in range(1 << 16):  # the log is a ring of bounded size
+            try:
+                record = os.read(self._kmsg, 8192)
+            except BlockingIOError:
+                break
+            except BrokenPipeError:  # records overwritten before they were read: go on with the next
+                continue
+            if not record:
+                break
+            if mark in record:
+                return True, kills
+            kills += b"Killed process " in record
+        return False, kills
 
     def close(self) -> None:
         """Release the kernel log (once; again does nothing)."""

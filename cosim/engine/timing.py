@@ -343,8 +343,9 @@ class StepTimes:
         """{fmu: {'doStep': {...}, 'set/get': {...}}} for metrics.json's step_timing."""
         return {f: {c: self.channels[(f, c)].summary() for c in CHANNELS} for f in self.fmus}
 
-    def realtime_summary(self, wall_s: float, sim_s: float) -> dict:
-        """A paced run's frames for metrics.json: lateness, overruns, and wall time against simulated time."""
+    def realtime_summary(self, wall_s: float, sim_s: float, finished: bool = True) -> dict:
+        """A paced run's frames for metrics.json: lateness, overruns, and wall time against simulated time (its
+        error only for a run that finished: one that stopped early did not wait out its last frame)."""
         if self.realtime is None:
             return {}
         target = sim_s * self.realtime
@@ -355,7 +356,7 @@ class StepTimes:
                 "worst_overrun_us": self.worst_over_ns / 1e3 if self.overruns else 0.0,
                 "worst_overrun_at": round(self.worst_over_at, 9) if self.overruns else math.nan,
                 "wall_s": wall_s, "target_wall_s": target, **self.pacing,
-                "wall_error": (wall_s - target) / target if target > 0 else math.nan}
+                "wall_error": (wall_s - target) / target if target > 0 and finished else math.nan}
 
     def envelopes(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """'fmu.doStep', 'fmu.set/get' (and 'frame.lateness') -> Channel.envelope: (time, largest, mean)."""

@@ -160,7 +160,7 @@ def timing(result: RunResult) -> dict:
     if result.timing is not None:
         measured = {"step_timing": result.timing.summary(), "step_timing_method": METHOD}
         if result.timing.realtime is not None:
-            measured["realtime"] = result.timing.realtime_summary(result.loop_time, sim_time)
+            measured["realtime"] = result.timing.realtime_summary(result.loop_time, sim_time, result.status == "ok")
     return {
         "status": result.status,
         "reason": result.reason,
