@@ -134,7 +134,7 @@ def test_ctrl_c_while_the_figures_are_drawn_exits_1_with_the_run_complete(scratc
 
 def test_a_second_ctrl_c_aborts_at_once_and_leaves_readable_files(scratch):
     cwd, env = scratch
-    proc = start(cwd, env, *LONG)
+    proc = start(cwd, env, *LONG, "--step-times")
     wait_for(lambda: lines(cwd / "out" / "result.csv.part") > 200, proc=proc)
     proc.send_signal(signal.SIGINT)
     time.sleep(0.2)  # two signals at once may reach the handler as one
@@ -143,6 +143,8 @@ def test_a_second_ctrl_c_aborts_at_once_and_leaves_readable_files(scratch):
     assert "aborted by a second Ctrl-C" in err
     assert status(cwd / "out") == "interrupted"
     assert read_result(cwd / "out" / "result.csv").shape[0] > 100
+    assert read_result(cwd / "out" / "step_times.csv").shape[0] > 0  # renamed from .part too
+    assert not list((cwd / "out").glob("*.part"))
 
 
 def test_sigkill_mid_run_leaves_a_readable_partial_result_up_to_the_last_flush(scratch):
@@ -195,12 +197,13 @@ def test_ctrl_c_stops_a_campaign_and_the_same_command_resumes_it(scratch):
     assert sorted(r["index"] for r in rows) == list(range(5))  # each run once: nothing lost, nothing twice
 
 
-def test_a_slow_controller_s_rows_still_reach_the_file_about_once_a_flush_interval(scratch, test_fmu):
+@pytest.mark.parametrize("paced", [[], ["--realtime", "--step", "0.002"]], ids=["unpaced", "paced-never-waiting"])
+def test_a_slow_controller_s_rows_still_reach_the_file_about_once_a_flush_interval(scratch, test_fmu, paced):
     cwd, env = scratch
     part = cwd / "out" / "result.csv.part"
     fmu = test_fmu("hfv_test_slow_controller")  # 3 ms of CPU time per step: 512 steps take more than 1.5 s
     proc = start(cwd, env, "run", "--controller", str(fmu), "--scenario", "small-step", "--stop-time", "1e6",
-                 "--record-every", "1", "--no-figures", "--out", "out")
+                 "--record-every", "1", "--no-figures", "--out", "out", *paced)
     wait_for(lambda: lines(part) > 1, proc=proc)
     grew, size = [time.monotonic()], part.stat().st_size
     while time.monotonic() - grew[0] < 5.0:

@@ -73,6 +73,7 @@ def test_ctrl_c_stops_a_paced_run_like_any_other(scratch):
     _, err = finish(proc)
     assert status(cwd / "out") == "interrupted" and "hfv-cosim: run interrupted at t =" in err
     m = json.loads((cwd / "out" / "metrics.json").read_text())
+    assert m["realtime"]["lateness"]["min_us"] >= 0  # the frame Ctrl-C started early counts as on time
     assert m["realtime"]["frames"] == m["steps"] > 200 and m["recorded_points"] == lines(cwd / "out" / "result.csv") - 1
     assert lines(cwd / "out" / "step_times.csv") == m["steps"] + 1  # every step, and the header
 

@@ -169,3 +169,11 @@ def test_a_controller_that_stalls_once_is_reported_with_that_step_and_its_time(c
     assert (cli_env / "stall" / "step_times.png").stat().st_size > 10_000
     out = capsys.readouterr().out
     assert re.search(r"\n  controller .* ms  0\.2\n", out) and "step_times.png" in out  # its max, in ms, and when
+
+
+def test_a_run_without_step_times_leaves_no_earlier_run_s_timing_files(cli_env):
+    common = ["run", "--controller", "lqr", "--scenario", "small-step", "--stop-time", "0.2", "--out", "again"]
+    assert main([*common, "--step-times"]) == 0
+    assert (cli_env / "again" / "step_times.csv").exists() and (cli_env / "again" / "step_times.png").exists()
+    assert main([*common, "--no-figures"]) == 0
+    assert not (cli_env / "again" / "step_times.csv").exists() and not (cli_env / "again" / "step_times.png").exists()

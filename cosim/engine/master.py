@@ -461,9 +461,9 @@ class Master:
         Every recorded row goes to the sinks as the run goes (in blocks: when a block is full, and
         between chunks of steps, about a quarter of a second each, once a second has passed since the
         last; a paced run hands them on a few at a time in the waits before its frames) and to the
-        returned series, which keeps at most `keep_rows` rows (thinned evenly beyond that; None: all). A Discard, an Error, Ctrl-C or `interrupt` ends the
-        run early; the result then holds everything up to the last complete communication
-        point, and why it ended. `beacon`: where the FMU and call in progress are written for
+        returned series, which keeps at most `keep_rows` rows (thinned evenly beyond that; None: all).
+        A Discard, an Error, Ctrl-C or `interrupt` ends the run early; the result then holds everything
+        up to the last complete communication point, and why it ended. `beacon`: where the FMU and call in progress are written for
         a supervising process (cosim/engine/supervisor.py); None: memory of this process.
         `timing`: measure every FMU's calls at every communication point (cosim/engine/timing.py);
         `realtime`: pace every communication point to the wall clock, `realtime` wall seconds per
@@ -688,7 +688,8 @@ class Master:
         the beacon (one store into memory), and the time of each step's start: what a supervisor
         reports if the process dies in the call. With `times`, the clock is read after every call,
         chained, and each FMU's doStep and set/get durations of step k go to entry k + at_j of the chunk
-        rows (timing.py). With `pacer`, each step waits for its deadline first; its lateness and how far its end fell after the next deadline go to the chunk too (pacing.py).
+        rows (timing.py). With `pacer`, each step waits for its deadline first; its lateness, how far its
+        end fell after the next deadline and its CPU time go to the chunk too (pacing.py).
 
         Generated rather than interpreted because the interpreted loop's attribute loads cost more
         than the FMI calls of a small system (docs/master.md, "What the master costs"). The text is

@@ -88,35 +88,19 @@ class Pacer:
         if now >= deadline:
             return now
         room, cpu0 = deadline - now, self._cpu()
-        # The cost estimates follow a slower piece of work at once and fall by 1/16 at every frame that did
-        # not do it (or did it faster): one preempted piece must not stop that work for good.
-        times = self.times
-        if times.waiting is not None and deadline - now <= GUARD_NS + 2 * self.fold_ns:
-            self.fold_ns = 15 * self.fold_ns // 16
-        while times.waiting is not None and deadline - now > GUARD_NS + 2 * self.fold_ns:
-            times.fold_waiting(FOLD_ROWS)
-            after = clock()
-            self.fold_ns = max(after - now, 15 * self.fold_ns // 16)
-            now = after
-        if times.unwritten() and deadline - now <= GUARD_NS + 2 * self.series_ns:
-            self.series_ns = 15 * self.series_ns // 16
-        while times.unwritten() and deadline - now > GUARD_NS + 2 * self.series_ns:
-            times.write_series(PIECE_ROWS)
-            after = clock()
-            self.series_ns = max(after - now, 15 * self.series_ns // 16)
-            now = after
-        block = self.block
+        times, block = self.times, self.block
+        now, self.fold_ns = self._pieces(now, deadline, lambda: times.waiting is not None,
+                                         lambda: times.fold_waiting(FOLD_ROWS), self.fold_ns)
+        now, self.series_ns = self._pieces(now, deadline, times.unwritten, lambda: times.write_series(PIECE_ROWS),
+                                           self.series_ns)
         # Rows go on PIECE_ROWS at a time, each piece to one sink after the other (a sink's call costs much
         # the same for one row as for eight); a few rows wait at most about HAND_AFTER_NS for company.
-        due = block.pending() >= PIECE_ROWS or (block.pending() and now - self._handed_at > HAND_AFTER_NS)
-        if due and deadline - now <= GUARD_NS + 2 * self.piece_ns:
-            self.piece_ns = 15 * self.piece_ns // 16
-        while due and block.pending() and deadline - now > GUARD_NS + 2 * self.piece_ns:
-            block.hand_next(PIECE_ROWS)
-            self._handed_at = now
-            after = clock()
-            self.piece_ns = max(after - now, 15 * self.piece_ns // 16)
-            now = after
+        if block.pending() >= PIECE_ROWS or (block.pending() and now - self._handed_at > HAND_AFTER_NS):
+            before = now
+            now, self.piece_ns = self._pieces(now, deadline, block.pending, lambda: block.hand_next(PIECE_ROWS),
+                                              self.piece_ns)
+            if now != before:  # some were handed on
+                self._handed_at = now
         if now > deadline and self._cpu() - cpu0 > room:
             self.made_late += 1  # its own work took longer than the room there was, on the CPU
         while deadline - now > self.margin_ns and not self.intr.requested:
@@ -136,6 +120,21 @@ class Pacer:
             now = clock()
         return max(now, deadline)  # a frame started early by Ctrl-C is not early: it is the last
 
+    def _pieces(self, now: int, deadline: int, due, work, cost: int) -> tuple[int, int]:
+        """Do `work` piece by piece while `due()` and twice `cost` (its estimate, ns) fits before the deadline;
+        the clock after, and the estimate. It follows a dearer piece at once and falls by 1/16 at every
+        piece that was cheaper or frame that could not do one: one preempted piece must not stop the work
+        for good."""
+        clock = self._clock
+        if due() and deadline - now <= GUARD_NS + 2 * cost:
+            return now, 15 * cost // 16
+        while due() and deadline - now > GUARD_NS + 2 * cost:
+            work()
+            after = clock()
+            cost = max(after - now, 15 * cost // 16)
+            now = after
+        return now, cost
+
     def warm(self) -> None:
         """Do each kind of the waits' work once before the first deadline, and start each estimate of its cost
         from what it took: a first call costs more than the ones after it (first writes, numpy's first calls),
@@ -153,8 +152,7 @@ class Pacer:
         """How the pacer waited, for metrics.json."""
         return {"method": "sleep until a learned margin before the deadline, then spin on perf_counter_ns",
                 "margin_us": self.margin_ns / 1e3, "sleeps": self.sleeps, "late_by_the_wait": self.made_late,
-                "late_by_a_sleep": self.woke_late,
-                "worst_wake_us": self.worst_wake_ns / 1e3}
+                "late_by_a_sleep": self.woke_late, "worst_wake_us": self.worst_wake_ns / 1e3}
 
 
 def _fine_timer_slack() -> None:

@@ -143,7 +143,7 @@ class StepTimes:
         # One row per key, in that order: what the loop's stores address. Two chunks: while one is folded
         # (a paced run folds in the wait before a frame), the loop writes the other.
         self.buffer = np.zeros((len(keys), 2 * CHUNK), dtype=np.int64)
-        self.waiting: tuple[int, int, float, float, int] | None = None  # a chunk to fold: (n, k_first, t0, step, half)
+        self.waiting: list | None = None  # a chunk to fold: [n, k_first, t0, step, half, its next histogram row]
         self.rows = {key: i for i, key in enumerate(keys)}
         nbins, r = len(EDGES_NS) + 1, self.histogrammed
         self.counts = np.zeros((r, nbins), dtype=np.int64)
@@ -160,9 +160,7 @@ class StepTimes:
         self.env_sum: list[np.ndarray] = []
         self.env_n: list[np.ndarray] = []
         self.env_len = 0
-        first = (np.arange(r) * nbins)[:, None]
-        self._offset = first - (BINS_PER_DECADE * round(math.log10(LOW_NS)) + 1)
-        self._bounds = first, first + nbins - 1
+        self._first_bin = (np.arange(r) * nbins)[:, None]  # each row's bins after the rows before it
         self.series = series
         if series is not None and hasattr(series, "begin"):
             series.begin(self.column_names())
@@ -232,10 +230,7 @@ class StepTimes:
         """Histogram rows r0 .. r1-1: their bins, minimum and maximum."""
         data = self.buffer[r0:r1, half * CHUNK:half * CHUNK + n]
         nbins = self.counts.shape[1]
-        # bin_of for these rows at once, each row's bins after the rows before it
-        index = np.ceil(np.log10(np.maximum(data, 1)) * BINS_PER_DECADE).astype(np.int64)
-        index += self._offset[r0:r1] - r0 * nbins
-        np.clip(index, self._bounds[0][r0:r1] - r0 * nbins, self._bounds[1][r0:r1] - r0 * nbins, out=index)
+        index = bin_of(data) + self._first_bin[:r1 - r0]  # one count for all these rows
         self.counts[r0:r1] += np.bincount(index.ravel(), minlength=(r1 - r0) * nbins).reshape(r1 - r0, nbins)
         np.minimum(self.lo[r0:r1], data.min(axis=1), out=self.lo[r0:r1])
         top, where = data.max(axis=1), data.argmax(axis=1)
@@ -357,20 +352,6 @@ class StepTimes:
                 "worst_overrun_at": round(self.worst_over_at, 9) if self.overruns else math.nan,
                 "wall_s": wall_s, "target_wall_s": target, **self.pacing,
                 "wall_error": (wall_s - target) / target if target > 0 and finished else math.nan}
-
-    def envelopes(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """'fmu.doStep', 'fmu.set/get' (and 'frame.lateness') -> Channel.envelope: (time, largest, mean)."""
-        out = {f"{f}.{c}": ch.envelope() for (f, c), ch in self.channels.items()}
-        if self.realtime is not None:
-            out["frame.lateness"] = self.lateness.envelope()
-        return out
-
-    def histograms(self) -> dict[str, np.ndarray]:
-        """The bin counts of every channel (the upper edges are EDGES_NS, then one bin beyond)."""
-        out = {f"{f}.{c}": ch.counts.copy() for (f, c), ch in self.channels.items()}  # noqa: the same rows
-        if self.realtime is not None:
-            out["frame.lateness"] = self.lateness.counts.copy()
-        return out
 
     def column_names(self) -> list[str]:
         """The recorded series' columns (µs), in the buffer's row order."""

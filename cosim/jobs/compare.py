@@ -34,7 +34,7 @@ from .isolation import run_child
 COLUMNS = ("controller", "status", "reason", "{t}_err_min", "{t}_err_max", "iae_{t}", "rms_{t}",
            "{c}_rms_dev", "{c}_variation", "{c}_saturated_time", "us_per_step", "real_time_factor")
 # The controller FMU's doStep wall time (metrics.json's step_timing): what its frame costs, beside what it achieves.
-STEP_COLUMNS = {"controller_doStep_p50_us": "p50_us", "controller_doStep_p99_us": "p99_us", "controller_doStep_max_us": "max_us"}
+STEP_COLUMNS = {f"controller_doStep_{k}_us": f"{k}_us" for k in ("p50", "p99", "max")}
 
 
 @dataclass
@@ -183,7 +183,8 @@ def write_comparison(sc, entries: list[Entry], out_dir: Path) -> list[Path]:
         cells += [_fmt(r[f"iae_{t.name}"]) for t in trackings] + [_fmt(r[f"rms_{t.name}"]) for t in trackings]
         cells += [_fmt(r[f"{c.name}_rms_dev"]) for c in commands] + [_fmt(r[f"{c.name}_saturated_time"]) for c in commands]
         cells += [_fmt(r["us_per_step"])]
-        cells += [" / ".join(_fmt(r[c]) for c in STEP_COLUMNS) if math.isfinite(r["controller_doStep_p50_us"]) else ""]
+        steps = [r[c] for c in STEP_COLUMNS]
+        cells += [" / ".join(map(_fmt, steps)) if math.isfinite(steps[0]) else ""]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "µs/step: the whole macro step (every FMU and the master); controller step: the wall time of the "
               "controller FMU's doStep alone, over every step (metrics.json's step_timing; percentiles from a "

@@ -158,10 +158,8 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
         else:
             result, metrics = _supervised(sup, master, sc, run_args, run_kwargs, csv, stream)
         files = [csv.finish()] if csv.part.exists() else []
-        if times_csv is not None:
-            times_csv.close()
-            if times_csv.part.exists():
-                files.append(times_csv.finish())
+        if times_csv is not None and times_csv.part.exists():
+            files.append(times_csv.finish())
     except BaseException as exc:  # nothing was simulated (a refused FMU, Ctrl-C before the first step)
         status = "interrupted" if isinstance(exc, (Interrupted, KeyboardInterrupt)) else "error"
         write_json(metrics_path, {"status": status, "reason": str(exc).strip().split("\n")[0], **about})
