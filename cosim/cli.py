@@ -20,22 +20,24 @@ from plant_fmu.reference_variables import REFERENCE
 from plant_fmu.trim import PlantError, TrimError, trim
 
 from . import __version__
-from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER, default_build_dir
+from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER, PLANTS, default_build_dir
 from .config.scenario import EXAMPLES, PROJECT_SCENARIOS, is_scenario, load_scenario, load_system, scenario_dirs
 from .engine.interrupt import INTERRUPT, Interrupted
 from .engine.master import ConfigError
 from .engine.pacing import MAX_FACTOR
-from .engine.supervisor import DEFAULT_MAX_MEMORY_MB, DIED, MIN_MEMORY_MB, Limits
+from .engine.supervisor import DEFAULT_MAX_MEMORY_MB, DIED, MIN_MEMORY_MB, Limits, die_with_parent_from_env
 from .jobs.bench import main as bench_main
 from .jobs.campaign import run_campaign, tls_security
 from .jobs.compare import compare
 from .jobs.contract_check import smoke_violations, violations
-from .jobs.gate import Case, cases, step_cases, write_junit
+from .jobs.gate import STOPPED, Case, cases, not_judged, step_cases, write_junit
 from .reporting.durations import duration
-from .jobs.margins import CHANNELS, check_margins, find_margins, margin_case_names
+from .jobs.margins import (CHANNELS, MIN_TRIAL_SECONDS, check_margins, find_margins, margin_case_names,
+                           trial_length_problem)
 from .jobs.run import prepare, run_scenario
 from .jobs.ssp import README, export_ssp
 from .reporting.progress import ProgressBar
+from .reporting.statuses import ended
 from .reporting.results import probe_outputs
 
 EXIT_OK, EXIT_ENDED_EARLY, EXIT_USAGE, EXIT_BUG = 0, 1, 2, 3
@@ -82,6 +84,28 @@ POSITIVE_INT = _number(int, 1)
 MEMORY_MB = _number(float, MIN_MEMORY_MB)
 NON_NEGATIVE_INT = _number(int, 0)
 REALTIME_FACTOR = _number(float, 0.0, strict=True, high=MAX_FACTOR)
+
+
+def _not_a_directory(kind: str, names: tuple[str, ...] = (), bare_names: bool = False):
+    """An argparse type of a file option: a directory given for the file is refused, saying what was expected
+    (`kind`: 'a scenario file'). `names`: words the option takes that are no path (fmi2, ...); bare_names: a
+    name without a folder or .toml (a scenario's name, looked up in scenarios/) is let through."""
+
+    def parse(text: str) -> str:
+        bare = bare_names and Path(text).name == text and not text.endswith(".toml") and text not in (".", "..")
+        if text not in names and not bare and text.strip() and Path(text).is_dir():
+            raise argparse.ArgumentTypeError(f"{text}: is a directory, not {kind}")
+        return text
+
+    parse.__name__ = "path"
+    return parse
+
+
+SCENARIO_FILE = _not_a_directory("a scenario file", bare_names=True)
+SYSTEM_FILE = _not_a_directory("a system file")
+UNCERTAINTY_FILE = _not_a_directory("an uncertainty file")
+FMU_FILE = _not_a_directory("an FMU file")
+PLANT_FILE = _not_a_directory("an FMU file", names=tuple(PLANTS))
 
 
 def _parse_params(items: list[str]) -> dict[str, float]:
@@ -177,7 +201,9 @@ def _summary(out) -> str:
     m = out.metrics
     reason = m["reason"]
     lines = [f"{m['scenario']} with {m['controller']}, {m['scheme']}, step {m['step']:g} s: "
-             + (reason if reason.startswith(m["status"]) else f"{m['status']} ({reason})" if reason else m["status"])]
+             + (reason if reason.startswith(m["status"]) else
+                (m["status"] if m["status"] == "ok" else f"the run {ended(m['status'])}")
+                + (f" ({reason})" if reason else ""))]
     lines.append(f"  {'metric':<22} {'value':>14}")
     rows = []
     for key in m:
@@ -225,10 +251,17 @@ def _limits(args: argparse.Namespace) -> Limits:
     return Limits(timeout=args.timeout, max_memory_mb=args.max_memory)
 
 
-def _out_dir(args: argparse.Namespace, default: str) -> str:
-    """--out, or the command's default; an empty --out is refused rather than taken as the current directory."""
+def _out_dir(args: argparse.Namespace, default: str, directory: bool = True) -> str:
+    """--out, or the command's default; an empty --out is refused rather than taken as the current directory,
+    and so is a file (or a path under one) when --out names a directory (`directory`)."""
     if args.out is not None and not args.out.strip():
         raise CliError("--out is empty: give the path to write to")
+    if args.out and directory:
+        out = Path(args.out)
+        below = next((p for p in (out, *out.parents) if p.exists()), None)
+        if below is not None and not below.is_dir():
+            raise CliError(f"--out {args.out}: is a file, not a directory" if below == out
+                           else f"--out {args.out}: {below} is a file, not a directory")
     return args.out or default
 
 
@@ -241,7 +274,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                            scheme=args.scheme, stop_time=args.stop_time, build_dir=args.build_dir,
                            figures=not args.no_figures, progress=bar, record_every=args.record_every,
                            overrides=_parse_sets(args.set), overrides_source="--set", plant=args.plant,
-                           limits=_limits(args), realtime=args.realtime, step_times=args.step_times)
+                           limits=_limits(args), realtime=args.realtime, step_times=args.step_times,
+                           on_stall=bar.say)
     finally:
         bar.close()
     print(_summary(out))
@@ -253,14 +287,20 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _ended(out) -> int:
     """Exit code of a finished run_scenario: 1 (with one line why) if it ended early or Ctrl-C came."""
     if out.result.status in DIED:  # where it died, how, and what was kept
-        kept = out.metrics.get("rows_kept_to")
-        rows = (f"; result.csv holds the rows to t = {kept:.6g} s" if kept is not None
-                else "; nothing was recorded")
-        print(f"hfv-cosim: run {out.result.status}: {out.result.reason}{rows}".splitlines()[0], file=sys.stderr)
+        kept = out.metrics["rows_kept_to"] if "rows_kept_to" in out.metrics else out.result.end_time
+        # The limit is seen in one call; the process may go on for a few steps before it is stopped.
+        fault = out.metrics.get("fault") or {}
+        seen, last = fault.get("call_time"), fault.get("last_communication_point")
+        went_on = (f"; it went on to t = {last:.6g} s before it was stopped"
+                   if seen is not None and last is not None and last > seen else "")
+        rows = (f"{went_on}; result.csv holds the rows to t = {kept:.6g} s" if kept is not None
+                else f"{went_on}; nothing was recorded")
+        print(f"hfv-cosim: the run {ended(out.result.status)}: {out.result.reason}{rows}".splitlines()[0],
+              file=sys.stderr)
         return EXIT_ENDED_EARLY
     if out.result.status != "ok":
-        print(f"hfv-cosim: run {out.result.status} at t = {out.result.end_time:.6g} s: {out.result.reason}"
-              .splitlines()[0], file=sys.stderr)
+        print(f"hfv-cosim: the run {ended(out.result.status)} at t = {out.result.end_time:.6g} s: "
+              f"{out.result.reason}".splitlines()[0], file=sys.stderr)
         return EXIT_ENDED_EARLY
     if out.interrupted:
         print("hfv-cosim: interrupted after the run had completed; some figures may be missing", file=sys.stderr)
@@ -270,7 +310,7 @@ def _ended(out) -> int:
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
 
-    target = Path(_out_dir(args, ""))
+    target = Path(_out_dir(args, "", directory=False))
     probe_outputs([target])  # a directory or an unwritable place: one line, before anything is built
     sc, master = prepare(args.scenario, controller=args.controller, step=args.step, build_dir=args.build_dir)
     out = export_ssp(master, target, sc.name, sc.start_time, sc.stop_time, sc.step)
@@ -283,7 +323,7 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-
+    """Controllers side by side; exit 1 when one's run did not end ok (its row and one line each say why)."""
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     out = Path(_out_dir(args, f"results/compare-{Path(args.scenario).stem}"))
     bar = ProgressBar("compare")
@@ -295,12 +335,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
         bar.close()
     print((out / "comparison.md").read_text())
     failed = [e for e in entries if e.status != "ok"]
+    drawn = "and the overlay figures" if "Figures: " in (out / "comparison.md").read_text() else "(no figures)"
+    print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'} {drawn}")
+    if INTERRUPT.requested:  # one line: the rows say what became of each run
+        done = sum(e.status == "ok" for e in entries)
+        print(f"hfv-cosim: compare {INTERRUPT.stopped()} with {done} of {len(entries)} runs completed; the table "
+              "holds what had finished", file=sys.stderr)
+        return EXIT_ENDED_EARLY
     for e in failed:
         print(f"hfv-cosim: {e.label}: {e.status}: {e.metrics.get('reason', '')}".splitlines()[0], file=sys.stderr)
-    print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'} and the overlay figures")
-    if INTERRUPT.requested:
-        print("hfv-cosim: compare interrupted; the table holds what had finished", file=sys.stderr)
-        return EXIT_ENDED_EARLY
     return EXIT_ENDED_EARLY if failed else EXIT_OK  # a run that ended early is in its row, and in the exit code
 
 
@@ -320,6 +363,10 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
         else:
             found, smoke = smoke_violations(args.fmu, contract, args.scenario, SMOKE_SECONDS, _limits(args),
                                             args.build_dir)
+            if INTERRUPT.requested:  # stopped from outside: the smoke run says nothing of the FMU
+                print(f"hfv-cosim: check-controller {INTERRUPT.stopped()} during its smoke run; the static checks "
+                      "passed, the smoke run gave no verdict", file=sys.stderr)
+                return EXIT_ENDED_EARLY
     if not found:
         print(f"{Path(args.fmu).name} obeys the {args.role} contract of {args.system} "
               f"(inputs {' '.join(contract.inputs)}; outputs {' '.join(contract.outputs)})")
@@ -377,6 +424,12 @@ def cmd_gate(args: argparse.Namespace) -> int:
     if unknown:
         raise CliError(f"--max-err {unknown[0]}: the scenario tracks no signal '{unknown[0]}' "
                        f"(it tracks {', '.join(tracked) or 'none'})")
+    if margins and args.stop_time is not None:  # before the gate's run: the trials would be judged on too little
+        start = load_scenario(args.scenario).start_time
+        short = trial_length_problem(args.stop_time - start, f"--stop-time {args.stop_time:g}")
+        if short:
+            raise CliError(f"{short}; give --stop-time {MIN_TRIAL_SECONDS:g} or more, or leave it out for the "
+                           "scenario's own")
     unknown = [n for n in step_bounds if n not in system.fmus]
     if unknown:
         raise CliError(f"--max-step-us {unknown[0]}: the system {system.path} has no FMU '{unknown[0]}' "
@@ -388,10 +441,11 @@ def cmd_gate(args: argparse.Namespace) -> int:
     all_cases = cases(out.metrics, bounds) + step_cases(out.metrics, step_bounds, args.max_step_includes_max)
     if margins:
         t0 = time.perf_counter()
-        if out.metrics["status"] == "timeout":  # every trial would wait as long: say so rather than wait
-            checked = [Case(name, False, f"not run: the gate's run timed out ({out.metrics['reason']})",
-                            kind="skipped") for name, *_ in margin_case_names(args.min_gain_margin_db,
-                                                                               args.min_delay_margin_ms)]
+        if out.metrics["status"] != "ok":  # the trials would fail as the run did (or wait as long): say so
+            stopped = out.metrics["status"] in STOPPED
+            checked = [Case(name, False, not_judged(out.metrics).replace("not judged", "not run"),
+                            kind="error" if stopped else "skipped", category=out.metrics["status"] if stopped else "")
+                       for name, *_ in margin_case_names(args.min_gain_margin_db, args.min_delay_margin_ms)]
         else:
             checked = check_margins(args.scenario, args.controller, args.min_gain_margin_db,
                                     args.min_delay_margin_ms, workers=args.workers, scheduler=args.scheduler,
@@ -409,13 +463,30 @@ def cmd_gate(args: argparse.Namespace) -> int:
         print(f"  {c.label:<5} {c.name}: {c.message}".splitlines()[0])
     passed = all(c.passed for c in all_cases) and not out.interrupted
     if out.metrics["status"] in DIED:
-        print(f"hfv-cosim: run {out.metrics['status']}: {out.metrics['reason']}".splitlines()[0], file=sys.stderr)
+        print(f"hfv-cosim: the run {ended(out.metrics['status'])}: {out.metrics['reason']}".splitlines()[0],
+              file=sys.stderr)
     print(f"{suite}: {'passed' if passed else 'FAILED'}")
     return EXIT_OK if passed else EXIT_ENDED_EARLY
 
 
-def cmd_campaign(args: argparse.Namespace) -> int:
+ENDINGS = {"error": "ended in error", "discard": "ended in discard", "worker-lost": "lost to a worker's death"}
 
+
+def _campaign_failures(statuses: dict[str, int], runs: int) -> str:
+    """How a campaign's runs that did not end ok ended, for its stderr line: '2 of 3 runs died (crashed 2), 1 ended
+    in error'; '' when every run ended ok."""
+    died = {k: v for k, v in statuses.items() if k in DIED}
+    parts = [(sum(died.values()), "died (" + ", ".join(f"{k} {v}" for k, v in sorted(died.items())) + ")")] if died \
+        else []
+    parts += [(v, ENDINGS.get(k, f"ended {k}")) for k, v in sorted(statuses.items()) if k != "ok" and k not in DIED]
+    if not parts:
+        return ""
+    (count, what), rest = parts[0], parts[1:]
+    return f"{count} of {runs} runs {what}" + "".join(f", {n} {how}" for n, how in rest)
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    """Run (or resume) a Monte Carlo campaign; exit 1 when no run completed (one line says how they ended)."""
     out = Path(_out_dir(args, f"results/campaign-{Path(args.scenario).stem}-{Path(args.controller).stem}"))
     security = _security(args)
     if args.dry_run:
@@ -437,16 +508,18 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     print((out / "summary.md").read_text())
-    print(f"wrote {out}/runs.csv, runs.jsonl, summary.md, summary.json and figures "
-          f"({summary['successes']}/{summary['runs']} successful)")
-    died = {k: v for k, v in summary["statuses"].items() if k in DIED}
-    if died:  # failed runs like any other, but a reader of the CI log should not miss them
-        print(f"hfv-cosim: campaign: {sum(died.values())} of {summary['runs']} runs died ("
-              + ", ".join(f"{k} {v}" for k, v in sorted(died.items())) + "); runs.csv says where", file=sys.stderr)
-    if INTERRUPT.requested:
-        print(f"hfv-cosim: campaign interrupted with {summary['runs']} of {args.samples} runs done; "
-              "the same command resumes it", file=sys.stderr)
+    files = ["runs.csv", "runs.jsonl", "summary.md", "summary.json", *summary.get("figures", [])]
+    print(f"wrote {out}/{', '.join(files[:-1])} and {files[-1]} ({summary['successes']}/{summary['runs']} successful)")
+    failures = _campaign_failures(summary["statuses"], summary["runs"])
+    if summary["runs"] and not summary["statuses"].get("ok") and not INTERRUPT.requested:
+        print(f"hfv-cosim: campaign: no run completed: {failures}; runs.csv says where", file=sys.stderr)
         return EXIT_ENDED_EARLY
+    if INTERRUPT.requested:  # one line, with the failures among the runs done
+        print(f"hfv-cosim: campaign {INTERRUPT.stopped()} with {summary['runs']} of {args.samples} runs done"
+              + (f" ({failures})" if failures else "") + "; the same command resumes it", file=sys.stderr)
+        return EXIT_ENDED_EARLY
+    if failures:  # failed runs like any other, but a reader of the CI log should not miss them
+        print(f"hfv-cosim: campaign: {failures}; runs.csv says where", file=sys.stderr)
     return EXIT_OK
 
 
@@ -574,7 +647,8 @@ def make_parser() -> argparse.ArgumentParser:
 
 
     p = sub.add_parser("run", help="run a scenario (the default job): result.csv, metrics.json, figures")
-    p.add_argument("--scenario", default="nominal", help="scenario name in scenarios/ or a TOML file (default nominal)")
+    p.add_argument("--scenario", default="nominal", type=SCENARIO_FILE,
+                   help="scenario name in scenarios/ or a TOML file (default nominal)")
     p.add_argument("--controller", help="controller name (" + ", ".join(
         f"{k}{' (default)' if k == DEFAULT_CONTROLLER else ''}" for k in CONTROLLERS)
         + ") or a controller FMU; default: the scenario's")
@@ -584,7 +658,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--record-every", type=POSITIVE_INT, help="record every n-th communication point (default: the scenario's)")
     p.add_argument("--set", action="append", metavar="FMU.VAR=VALUE",
                    help="override a parameter of one FMU (repeatable), e.g. controller.kh1=35")
-    p.add_argument("--plant", help=f"the plant in place of the system's builtin one: fmi2 ({FMU_NAMES[2]}), "
+    p.add_argument("--plant", type=PLANT_FILE,
+                   help=f"the plant in place of the system's builtin one: fmi2 ({FMU_NAMES[2]}), "
                    f"fmi3 ({FMU_NAMES[3]}) or an .fmu file (default: the system's)")
     p.add_argument("--out", help="output directory (default results/SCENARIO)")
     p.add_argument("--realtime", type=REALTIME_FACTOR, nargs="?", const=1.0, metavar="FACTOR",
@@ -599,7 +674,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("export-ssp", help="write a scenario's system as an SSP 1.0 package")
-    p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
+    p.add_argument("--scenario", default="nominal", type=SCENARIO_FILE,
+                   help="scenario name or TOML file (default nominal)")
     p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
     p.add_argument("--step", type=POSITIVE, help="communication step in s (default: the scenario's)")
     p.add_argument("--out", required=True, help="the .ssp file to write")
@@ -607,25 +683,27 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_export_ssp)
 
     p = sub.add_parser("compare", help="run several controllers on one scenario, each in its own process")
-    p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
+    p.add_argument("--scenario", default="nominal", type=SCENARIO_FILE,
+                   help="scenario name or TOML file (default nominal)")
     p.add_argument("--controllers", default="sacd,nbc,lqr", help="comma-separated names or FMU paths "
                    "(default sacd,nbc,lqr)")
     p.add_argument("--step", type=POSITIVE, help="communication step in s (default: the scenario's)")
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="master scheme (default: the scenario's)")
     p.add_argument("--stop-time", type=POSITIVE, help="end time in s (default: the scenario's)")
     p.add_argument("--jobs", type=POSITIVE_INT, default=1, help="runs at the same time (default 1)")
-    _add_limits(p, None, "each controller's run")
+    _add_limits(p, GATE_TIMEOUT, "each controller's run")
     p.add_argument("--out", help="output directory (default results/compare-SCENARIO)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("check-controller", help="does an FMU obey the controller contract? lists every violation")
-    p.add_argument("fmu", help="the FMU to check")
-    p.add_argument("--system", default=str(PROJECT_SCENARIOS / "hfv-system.toml"),
+    p.add_argument("fmu", type=FMU_FILE, help="the FMU to check")
+    p.add_argument("--system", default=str(PROJECT_SCENARIOS / "hfv-system.toml"), type=SYSTEM_FILE,
                    help="system file whose contract applies (default scenarios/hfv-system.toml)")
     p.add_argument("--role", default="controller", help="which contract of the system file (default controller)")
     p.add_argument("--static", action="store_true", help="only the static checks: no smoke run")
-    p.add_argument("--scenario", default="nominal", help=f"the scenario of the smoke run, {SMOKE_SECONDS:g} "
+    p.add_argument("--scenario", default="nominal", type=SCENARIO_FILE,
+                   help=f"the scenario of the smoke run, {SMOKE_SECONDS:g} "
                    "simulated seconds with the FMU as its controller (default nominal)")
     _add_limits(p, CHECK_TIMEOUT, "the smoke run")
     _add_build_dir(p)
@@ -633,7 +711,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("gate", help="run a scenario; exit 0 only if the error bounds hold (JUnit XML for CI)")
     p.add_argument("--controller", required=True, help="controller name or FMU")
-    p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
+    p.add_argument("--scenario", default="nominal", type=SCENARIO_FILE,
+                   help="scenario name or TOML file (default nominal)")
     p.add_argument("--max-V-err", dest="max_V_err", type=NON_NEGATIVE, help="bound on max |V - V_ref|")
     p.add_argument("--max-h-err", dest="max_h_err", type=NON_NEGATIVE, help="bound on max |h - h_ref|")
     p.add_argument("--max-err", action="append", metavar="NAME=X", help="bound on any tracked signal")
@@ -657,11 +736,13 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_gate)
 
     p = sub.add_parser("campaign", help="Monte Carlo robustness campaign on Dask (resumable)")
-    p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
+    p.add_argument("--scenario", default="nominal", type=SCENARIO_FILE,
+                   help="scenario name or TOML file (default nominal)")
     p.add_argument("--controller", default="sacd", help="controller name or FMU (default sacd)")
     p.add_argument("--samples", type=POSITIVE_INT, required=True, help="number of runs")
     p.add_argument("--seed", type=NON_NEGATIVE_INT, default=0, help="seed of the draws (default 0)")
     p.add_argument("--uncertainty", default=str(PROJECT_SCENARIOS / "uncertainty-default.toml"),
+                   type=UNCERTAINTY_FILE,
                    help="uncertainty file (default scenarios/uncertainty-default.toml)")
     _add_cluster(p)
     _add_limits(p, 600.0, "each run")
@@ -675,7 +756,8 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("margins", help="gain and time-delay margins of a controller, one loop at a time, "
                        "by co-simulation on Dask (docs/margins.md)")
     p.add_argument("--controller", default="lqr", help="controller name or FMU (default lqr)")
-    p.add_argument("--scenario", default="small-step", help="scenario name or TOML file (default small-step)")
+    p.add_argument("--scenario", default="small-step", type=SCENARIO_FILE,
+                   help="scenario name or TOML file (default small-step)")
     p.add_argument("--channel", choices=[*CHANNELS, "all"], default="all", help="the loop to break (default all)")
     p.add_argument("--stop-time", type=POSITIVE, help="end time of every trial (default: the scenario's)")
     p.add_argument("--step", type=POSITIVE, help="communication step in s (default: the scenario's)")
@@ -696,7 +778,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_margins)
 
     p = sub.add_parser("bench", help="us per macro step: bare FMI calls, this master, FMPy's simulate_ssp, libcosim")
-    p.add_argument("--scenario", default="nominal", help="scenario name or TOML file (default nominal)")
+    p.add_argument("--scenario", default="nominal", type=SCENARIO_FILE,
+                   help="scenario name or TOML file (default nominal)")
     p.add_argument("--controller", help="controller name or FMU (default: the scenario's)")
     p.add_argument("--seconds", type=POSITIVE, default=10.0, help="simulated seconds per measurement (default 10)")
     p.add_argument("--repeat", type=POSITIVE_INT, default=3, help="repetitions, the best is reported (default 3)")
@@ -726,7 +809,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--V", type=POSITIVE, default=7700.0, help="velocity, ft/s (default 7700)")
     p.add_argument("--h", type=NON_NEGATIVE, default=85000.0, help="altitude, ft (default 85000)")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="override a plant parameter")
-    p.add_argument("--fmu", help="plant FMU to trim (default: the built one)")
+    p.add_argument("--fmu", type=FMU_FILE, help="plant FMU to trim (default: the built one)")
     _add_build_dir(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_trim)
@@ -752,21 +835,22 @@ def main(argv: list[str] | None = None) -> int:
             args = make_parser().parse_args(["run", *(argv or [])])
     except SystemExit as exc:  # --help (0) or a bad option (2, one line already printed)
         return int(exc.code or 0)
-    INTERRUPT.install()
+    die_with_parent_from_env()  # a run of compare's ends with compare, however compare ends
+    INTERRUPT.install(outside=True)
     try:
         code = args.func(args)
         if INTERRUPT.requested and code == EXIT_OK:  # a command that had no earlier point to stop at
-            print("hfv-cosim: interrupted", file=sys.stderr)
-            return EXIT_ENDED_EARLY
-        return code
+            print(f"hfv-cosim: {INTERRUPT.stopped()}", file=sys.stderr)
+            code = EXIT_ENDED_EARLY
+        return INTERRUPT.exit_code(code) if code == EXIT_ENDED_EARLY else code
     except (Interrupted, KeyboardInterrupt) as exc:
-        print(f"hfv-cosim: {str(exc) or 'interrupted'}", file=sys.stderr)
-        return EXIT_ENDED_EARLY
+        print(f"hfv-cosim: {str(exc) or INTERRUPT.stopped()}", file=sys.stderr)
+        return INTERRUPT.exit_code(EXIT_ENDED_EARLY)
     except (CliError, ConfigError, ControllerBuildError, BuildError, TrimError, PlantError, KeyError, ValueError,
             OSError) as exc:
         if INTERRUPT.requested and not isinstance(exc, (CliError, ConfigError)):
-            print("hfv-cosim: interrupted", file=sys.stderr)  # a child stopped by the same Ctrl-C
-            return EXIT_ENDED_EARLY
+            print(f"hfv-cosim: {INTERRUPT.stopped()}", file=sys.stderr)  # a child stopped by the same Ctrl-C
+            return INTERRUPT.exit_code(EXIT_ENDED_EARLY)
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         if isinstance(exc, KeyError):
             message = str(exc.args[0]) if exc.args else "unknown key"
@@ -781,6 +865,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BUG
     finally:
         INTERRUPT.uninstall()
+        if INTERRUPT.terminated:  # everything is written: end now, not after the exit handlers close a Dask cluster
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(INTERRUPT.exit_code(EXIT_ENDED_EARLY))
 
 
 if __name__ == "__main__":

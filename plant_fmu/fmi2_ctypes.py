@@ -75,6 +75,17 @@ class LogCapture:
                 return rec.message
         return ""
 
+    def failure(self, min_status: int = 2, limit: int = 600) -> str:
+        """The log lines of a failure: the records of at least `min_status` (Discard) at the end of the log,
+        oldest first, each on one line, joined by ' | ' and cut to `limit` characters; '' if the last is not."""
+        tail = []
+        for rec in reversed(self.records):
+            if rec.status < min_status:
+                break
+            tail.append(" ".join(rec.message.split()))
+        text = " | ".join(reversed(tail))
+        return text if len(text) <= limit else text[:limit - 3] + "..."
+
     def clear(self) -> None:
         self.records.clear()
 
@@ -120,6 +131,8 @@ def archive_problem(fmu: Path | str) -> str | None:
     would land outside the folder), or None."""
 
     fmu = Path(fmu)
+    if fmu.is_dir():
+        return "is a directory, not an FMU file"
     if not fmu.is_file():
         return "no such file"
     if not zipfile.is_zipfile(fmu):

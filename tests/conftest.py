@@ -267,6 +267,7 @@ MISBEHAVING = {"hfv_test_crashing_controller": ("crash", "CrashingController"),
                "hfv_test_spin_controller": ("spin", "SpinController"),
                "hfv_test_leak_controller": ("leak", "LeakController"),
                "hfv_test_nan_controller": ("nan", "NanController"),
+               "hfv_test_raise_controller": ("raise", "RaiseController"),
                "hfv_test_sigbus_controller": ("sigbus", "SigbusController"),
                "hfv_test_stall_controller": ("stall", "StallController"),
                "hfv_test_slow_controller": ("slow", "SlowController")}

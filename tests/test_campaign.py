@@ -6,14 +6,21 @@ import csv
 import json
 import os
 import signal
+import subprocess
+import sys
+import subprocess
+import sys
+import tempfile
+import time
 
 import pytest
 
-from cosim.jobs.campaign import run_campaign
+from cosim.jobs.campaign import (CACHE_GRACE, CACHE_LOCK, CACHE_MAX_AGE, FMU_CACHE, materialize, run_campaign,
+                                 sweep_fmu_cache)
 from cosim.cli import main
 from cosim.engine.master import ConfigError
 
-from .conftest import start_loopback_cluster
+from .conftest import assert_no_fatal_output, start_loopback_cluster
 
 SMALL = """
 per_run_seed = "plant.noise_seed"
@@ -152,3 +159,126 @@ def test_a_bad_uncertainty_file_is_one_clear_error(cli_env, capsys, text, messag
     assert main(["campaign", "--controller", "lqr", "--samples", "1", "--uncertainty", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bad.toml" in err[0] and message in err[0]
+
+
+HOUR = 3600.0
+
+
+def _cached(cache, name: str, size: int, age: float):
+    """A file of `size` bytes in the FMU cache, last used `age` seconds ago."""
+    path = cache / name
+    path.write_bytes(b"x" * size)
+    used = time.time() - age
+    os.utime(path, (used, used))
+    return path
+
+
+@pytest.fixture
+def fmu_cache(tmp_path, monkeypatch):
+    """The workers' FMU cache in a temporary directory of this test's own."""
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    cache = tmp_path / FMU_CACHE
+    cache.mkdir()
+    return cache
+
+
+def test_the_fmu_cache_drops_what_no_run_used_for_a_day_and_keeps_the_rest(fmu_cache):
+    stale = _cached(fmu_cache, f"{'a' * 64}.fmu", 1000, CACHE_MAX_AGE + HOUR)
+    orphan = _cached(fmu_cache, f"{'b' * 64}.4242.part", 1000, CACHE_MAX_AGE + HOUR)  # its writer was killed
+    recent = _cached(fmu_cache, f"{'c' * 64}.fmu", 1000, HOUR)
+    path = materialize("d" * 64, b"a new FMU")
+    assert path == fmu_cache / f"{'d' * 64}.fmu" and path.read_bytes() == b"a new FMU"
+    assert not stale.exists() and not orphan.exists() and recent.exists()
+
+
+def test_a_cached_fmu_that_a_run_uses_is_marked_used_and_kept(fmu_cache):
+    sha = "e" * 64
+    old = _cached(fmu_cache, f"{sha}.fmu", 1000, CACHE_MAX_AGE + HOUR)
+    inode = old.stat().st_ino
+    assert materialize(sha, b"x" * 1000) == old
+    assert old.stat().st_ino == inode and time.time() - old.stat().st_mtime < 60  # not written again: marked
+    materialize("f" * 64, b"another FMU")  # the sweep of the next use keeps it
+    assert old.exists()
+
+
+def test_the_fmu_cache_is_kept_under_its_size_bound_least_recently_used_first(fmu_cache):
+    files = [_cached(fmu_cache, f"{i}.fmu", 1000, (i + 1) * HOUR) for i in range(5)]  # 0 the most recently used
+    removed = sweep_fmu_cache(fmu_cache, max_bytes=2500)
+    assert sorted(removed) == sorted(files[2:])
+    assert [f.exists() for f in files] == [True, True, False, False, False]
+
+
+def test_a_sweep_never_removes_an_fmu_used_within_its_grace_period_whatever_the_size(fmu_cache):
+    fresh = _cached(fmu_cache, "fresh.fmu", 5000, CACHE_GRACE / 2)  # a run may be about to open it
+    older = _cached(fmu_cache, "older.fmu", 1000, 2 * CACHE_GRACE)
+    assert sweep_fmu_cache(fmu_cache, max_bytes=1000) == [older]
+    assert fresh.exists()
+
+
+def test_a_sweep_leaves_the_cache_alone_while_another_worker_uses_it(fmu_cache):
+    stale = _cached(fmu_cache, f"{'a' * 64}.fmu", 1000, CACHE_MAX_AGE + HOUR)
+    holder = subprocess.Popen([sys.executable, "-c", "import fcntl, sys, time\n"
+                               "lock = open(sys.argv[1], 'a')\nfcntl.flock(lock, fcntl.LOCK_SH)\n"
+                               "print('using', flush=True)\ntime.sleep(120)\n", str(fmu_cache / CACHE_LOCK)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "using\n"
+        assert sweep_fmu_cache(fmu_cache) == [] and stale.exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert sweep_fmu_cache(fmu_cache) == [stale] and not stale.exists()
+
+
+def campaign_cli(cwd, env, *args: str) -> subprocess.CompletedProcess:
+    """hfv-cosim campaign in a process of its own, as a user or a CI job runs it."""
+    return subprocess.run([sys.executable, "-m", "cosim.cli", "campaign", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("module, ended", [
+    ("hfv_test_crashing_controller", "died (crashed 2)"),
+    ("hfv_test_nan_controller", "ended in error"),
+    ("hfv_test_discarding_controller", "ended in discard"),
+])
+def test_a_campaign_in_which_no_run_completes_exits_1_with_one_line_and_says_so(scratch, spec, test_fmu, module,
+                                                                                 ended):
+    cwd, env = scratch
+    proc = campaign_cli(cwd, env, "--controller", str(test_fmu(module)), "--samples", "2", "--uncertainty",
+                        str(spec), "--stop-time", "1", "--workers", "1", "--out", "camp")
+    assert proc.returncode == 1
+    assert_no_fatal_output(proc.stdout + proc.stderr)
+    assert proc.stderr.strip().splitlines() == [f"hfv-cosim: campaign: no run completed: 2 of 2 runs {ended}; "
+                                                "runs.csv says where"]
+    assert proc.stdout.strip().splitlines()[-1] == ("wrote camp/runs.csv, runs.jsonl, summary.md and summary.json "
+                                                    "(0/2 successful)")  # no figures: none is named
+    md = (cwd / "camp" / "summary.md").read_text()
+    assert "No run completed (ended ok)" in md and "Figures:" not in md and "Worst completed runs" not in md
+    assert md.count("\n- run ") == 2  # how each run ended: the one section with something in it
+    assert json.loads((cwd / "camp" / "summary.json").read_text())["figures"] == []
+    assert not list((cwd / "camp").glob("*.png"))
+    rows = rows_of(cwd / "camp")  # the rows a resume reads, as ever
+    assert len(rows) == 2 and all(r["status"] != "ok" and r["success"] == "False" for r in rows), rows
+
+
+def test_runs_that_end_in_error_are_counted_on_stderr_and_the_figures_named_are_the_ones_written(scratch, tmp_path):
+    cwd, env = scratch
+    masses = tmp_path / "masses.toml"
+    masses.write_text('[parameter."plant.m"]\nchoice = [300.0, -300.0]\n')  # the plant refuses a negative mass
+    proc = campaign_cli(cwd, env, "--controller", "lqr", "--samples", "4", "--seed", "1", "--uncertainty",
+                        str(masses), "--stop-time", "0.5", "--workers", "1", "--out", "camp")
+    assert proc.returncode == 0, proc.stderr  # some runs completed
+    statuses = [r["status"] for r in rows_of(cwd / "camp")]
+    errors = statuses.count("error")
+    assert 0 < errors < 4 and statuses.count("ok") == 4 - errors, statuses  # seed 1 draws both masses
+    assert proc.stderr.strip().splitlines() == [f"hfv-cosim: campaign: {errors} of 4 runs ended in error; "
+                                                "runs.csv says where"]
+    summary = json.loads((cwd / "camp" / "summary.json").read_text())
+    figures = summary["figures"]
+    assert "hist_errors.png" in figures and all((cwd / "camp" / f).stat().st_size > 0 for f in figures)
+    assert sorted(figures) == sorted(p.name for p in (cwd / "camp").glob("*.png"))
+    files = ["runs.csv", "runs.jsonl", "summary.md", "summary.json", *figures]
+    assert proc.stdout.strip().splitlines()[-1] == (f"wrote camp/{', '.join(files[:-1])} and {files[-1]} "
+                                                    f"({summary['successes']}/4 successful)")
+    md = (cwd / "camp" / "summary.md").read_text()
+    assert "Figures: " + ", ".join(f"`{f}`" for f in figures) in md and "No run completed" not in md

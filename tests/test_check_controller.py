@@ -49,7 +49,8 @@ def test_model_exchange_only(plant_fmu, tmp_path, capsys):
                 data = ET.tostring(root, xml_declaration=True, encoding="UTF-8")
             dst.writestr(item, data)
     code, out = check(capsys, me_only)
-    assert code == 1 and "no CoSimulation interface" in out
+    assert code == 1 and ("MeOnly.fmu: it is a model-exchange FMU (FMI 2.0) with no co-simulation interface; "
+                          "hfv-cosim runs co-simulation FMUs") in out
     assert "input 'V_ref' is missing" in out  # the plant has none of the controller's variables either
 
 

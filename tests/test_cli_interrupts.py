@@ -118,7 +118,7 @@ def test_ctrl_c_mid_run_writes_every_file_and_the_summary_and_exits_1(scratch):
     data = read_result(cwd / "out" / "result.csv")
     assert data[-1, 0] == pytest.approx(m["end_time"]) and m["recorded_points"] == data.shape[0]
     assert (cwd / "out" / "tracking_h.png").exists()  # the figures of what was flown
-    assert "interrupted" in out and "hfv-cosim: run interrupted at t =" in err
+    assert "interrupted" in out and "hfv-cosim: the run was interrupted at t =" in err
 
 
 def test_ctrl_c_while_the_figures_are_drawn_exits_1_with_the_run_complete(scratch):

@@ -51,7 +51,8 @@ def test_gate_fails_when_the_run_does_not_complete(cli_env, test_fmu):
     assert code == 1
     _, cases = junit(report)
     assert "discard" in cases[0].find("failure").get("message")
-    assert cases[1].find("failure") is not None  # no bound holds for a run that stopped
+    # a bound is not judged on a run that stopped: neither held nor broken
+    assert cases[1].find("failure") is None and "not judged" in cases[1].find("skipped").get("message")
 
 
 def test_gate_without_bounds_is_a_usage_error(cli_env, capsys):

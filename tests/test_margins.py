@@ -72,7 +72,7 @@ def test_a_loop_unstable_at_the_first_value_has_a_margin_of_zero():
 def test_margins_of_the_lqr_elevator_loop_are_found_and_written(build_dir, tmp_path, capsys):
     out = tmp_path / "m"
     code = main(["margins", "--controller", "lqr", "--scenario", "small-step", "--channel", "delta_e",
-                 "--stop-time", "10", "--tol-db", "0.5", "--tol-ms", "2", "--workers", "2", "--out", str(out),
+                 "--stop-time", "20", "--tol-db", "0.5", "--tol-ms", "2", "--workers", "2", "--out", str(out),
                  "--build-dir", str(build_dir)])
     assert code == 0
     summary = json.loads((out / "margins.json").read_text())
@@ -151,7 +151,7 @@ def test_an_interrupted_search_keeps_the_trials_so_far(build_dir, tmp_path):
         stop.requested = True  # as Ctrl-C would, between two rounds
 
     with pytest.raises(Interrupted):
-        find_margins("small-step", "lqr", ("delta_e",), tmp_path, workers=2, stop_time=5.0, build_dir=build_dir,
+        find_margins("small-step", "lqr", ("delta_e",), tmp_path, workers=2, stop_time=20.0, build_dir=build_dir,
                      progress=after_the_first_round, figures=False, interrupt=stop)
     kept = json.loads((tmp_path / "margins.json").read_text())
     assert kept["interrupted"] and all(len(t) == 1 for t in kept["trials"].values())

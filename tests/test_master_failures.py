@@ -36,7 +36,7 @@ def test_a_frame_too_long_for_the_loop_is_a_failed_run_not_a_crash(cli_env, caps
                  "--no-figures"])
     assert code == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("hfv-cosim: run discard at t = ")
+    assert len(err) == 1 and err[0].startswith("hfv-cosim: the run ended with a Discard at t = ")
     metrics = json.loads((cli_env / "long-frame" / "metrics.json").read_text())
     assert metrics["status"] == "discard" and "plant discarded" in metrics["reason"]
     assert 0 < metrics["sim_time"] < 60

@@ -71,7 +71,7 @@ def test_ctrl_c_stops_a_paced_run_like_any_other(scratch):
     wait_for(lambda: lines(cwd / "out" / "result.csv.part") > 30, proc=proc)
     proc.send_signal(signal.SIGINT)
     _, err = finish(proc)
-    assert status(cwd / "out") == "interrupted" and "hfv-cosim: run interrupted at t =" in err
+    assert status(cwd / "out") == "interrupted" and "hfv-cosim: the run was interrupted at t =" in err
     m = json.loads((cwd / "out" / "metrics.json").read_text())
     assert m["realtime"]["lateness"]["min_us"] >= 0  # the frame Ctrl-C started early counts as on time
     assert m["realtime"]["frames"] == m["steps"] > 200 and m["recorded_points"] == lines(cwd / "out" / "result.csv") - 1

@@ -187,9 +187,13 @@ def test_an_integer_out_of_range_is_refused_by_the_plant(build_dir, tmp_path):
 
 
 def test_an_input_the_system_sets_stays_out_of_the_bound_copy(build_dir, tmp_path):
-    """A system may give an input a start value; only parameters go into the file (an FMU refuses others)."""
-    sc, master = prepare("small-step", controller="lqr", build_dir=build_dir,
-                         overrides={"plant": {"Phi": 0.27, "m": 9400.0}})
+    """A system may give an input that no connection drives a start value (one a connection drives is refused:
+    tests/test_cli_bad_input.py); only parameters go into the file (an FMU refuses others)."""
+    from cosim.engine.master import Component, Master, System
+
+    sc, coupled = prepare("small-step", controller="lqr", build_dir=build_dir)
+    plant = next(c for c in coupled.system.components if c.name == "plant")
+    master = Master(System([Component("plant", plant.fmu, {"Phi": 0.27, "m": 9400.0})], []))
     ssp = export_ssp(master, tmp_path / "x.ssp", sc.name, 0.0, 1.0, sc.step)
     with zipfile.ZipFile(ssp) as z, zipfile.ZipFile(io.BytesIO(z.read("resources/HfvPlant.fmu"))) as fmu:
         bound = parse_start_values(fmu.read(f"resources/{START_VALUES_FILE}").decode())

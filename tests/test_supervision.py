@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -32,6 +33,7 @@ TRIM_INPUTS = {"V": 7700.0, "h": 85000.0, "gamma": 0.0, "theta": 0.0287262, "Q":
                "V_ref_dot": 0.0, "h_ref": 85000.0, "h_ref_dot": 0.0, "h_ref_ddot": 0.0}
 TRIM_OUTPUTS = {"Phi": 0.268061, "delta_e": 0.21892}
 AT_02 = "from t = 0.2 s"
+ENDED = {"crashed": "crashed", "timeout": "timed out", "out of memory": "ran out of memory"}  # 'the run ...'
 
 
 @dataclass
@@ -130,7 +132,7 @@ def test_run_exits_1_with_one_line_that_says_where_and_keeps_every_recorded_row(
                "--stop-time", "2", "--out", "out", "--no-figures", *f.options)
     assert proc.returncode == 1, proc.stderr
     line = one_error_line(proc)
-    assert line.startswith(f"hfv-cosim: run {f.status}: ")
+    assert line.startswith(f"hfv-cosim: the run {ENDED[f.status]}: ")
     says(line, f)
     m = json.loads((cwd / "out" / "metrics.json").read_text())
     assert m["status"] == f.status and m["reason"] in line
@@ -148,9 +150,16 @@ def test_run_exits_1_with_one_line_that_says_where_and_keeps_every_recorded_row(
         assert np.all(np.diff(data[:, 0]) > 0) and np.all(np.isfinite(data))
         assert m["recorded_points"] == rows and m["rows_kept_to"] == pytest.approx((rows - 1) / 100)
         assert f"result.csv holds the rows to t = {(rows - 1) / 100:g} s" in line
+        # The call the fault was seen in began at call_time; a process that went on after it says how far.
+        went_on = re.search(r"; it went on to t = ([\d.]+) s before it was stopped; result\.csv", line)
+        assert (went_on is not None) == (fault["call_time"] is not None and last > fault["call_time"]), line
+        assert went_on is None or float(went_on.group(1)) == pytest.approx(last)
     else:
         assert fault["last_communication_point"] is None and "nothing was recorded" in line
         assert not (cwd / "out" / "result.csv").exists()
+    if name == "leak":  # the two amounts differ in what the line shows, or it says the limit was reached
+        used, than = re.search(r"used ([\d.]+) MB of its own, (more than|at) its limit of 400 MB", line).groups()
+        assert float(used) > 400 if than == "more than" else float(used) == 400, line
     if f.status == "crashed" and "signal" in f.cause:
         assert fault["signal_name"] == f.cause.split()[2]
     assert list(temp.iterdir()) == []  # the unpacked FMUs of the dead child went with its folder
@@ -187,7 +196,7 @@ def test_gate_reports_the_death_as_a_junit_error_and_skips_the_bounds_it_never_r
     assert error.get("type") == f.status
     says(error.get("message"), f)
     for bound in ("max |V~| <= 0.35", "max |h~| <= 3"):
-        assert cases[bound].find("skipped").get("message").startswith(f"not judged: the run {f.status}")
+        assert cases[bound].find("skipped").get("message").startswith(f"not judged: the run {ENDED[f.status]}")
     assert json.loads((cwd / f"results/gate-{Path(f.controller).stem}-nominal/metrics.json").read_text())[
         "status"] == f.status
 
@@ -211,8 +220,8 @@ def test_check_controller_calls_a_non_finite_output_a_violation(test_fmu, scratc
     cwd, env = scratch
     proc = cli(cwd, env, "check-controller", str(test_fmu("hfv_test_nan_controller")))
     assert proc.returncode == 1
-    assert "smoke run (2 s of nominal): error: plant: fmi2SetReal at t=0.2" in proc.stdout
-    assert "value nan for Phi is not finite" in proc.stdout
+    # the plant refused the value (fmi2SetReal), but the controller produced it: its error
+    assert "smoke run (2 s of nominal): error: controller output Phi = nan at t = 0.201 s" in proc.stdout
 
 
 def test_compare_tables_every_death_with_its_place_and_runs_the_others(faults, scratch):
@@ -238,33 +247,30 @@ def test_compare_tables_every_death_with_its_place_and_runs_the_others(faults, s
 
 
 @pytest.mark.parametrize("name", MATRIX)
-def test_a_margins_gate_reports_trials_that_died_as_errors(name, faults, scratch, shared_cluster):
+def test_a_margins_gate_whose_run_died_runs_no_trial_and_says_why(name, faults, scratch, shared_cluster):
     f = faults[name]
     cwd, env = scratch
-    proc = cli(cwd, env, "gate", "--controller", f.controller, "--scenario", f.scenario, "--stop-time", "2",
+    proc = cli(cwd, env, "gate", "--controller", f.controller, "--scenario", f.scenario, "--stop-time", "20",
                "--min-delay-margin-ms", "10", "--scheduler", shared_cluster.address, "--junit", "gate.xml",
                *f.options)
     assert proc.returncode == 1
     says(one_error_line(proc), f)
     _, cases = junit_cases(cwd / "gate.xml")
-    for channel in ("Phi", "delta_e"):
-        case = cases[f"{channel} delay margin >= 10 ms"]
-        if f.status == "timeout":  # each trial would wait as long: not started
-            assert case.find("skipped").get("message").startswith("not run: the gate's run timed out")
-        else:
-            error = case.find("error")
-            assert error.get("type") == f.status and "the nominal loop's trial" in error.get("message")
-            says(error.get("message"), f)
+    assert cases["run completes"].find("error").get("type") == f.status
+    for channel in ("Phi", "delta_e"):  # each trial would die (or wait) as the run did: not started
+        skipped = cases[f"{channel} delay margin >= 10 ms"].find("skipped").get("message")
+        assert skipped.startswith("not run: the run ") and "unstable" not in skipped, skipped
+        says(skipped, f)
 
 
 @pytest.mark.parametrize("name", MATRIX)
-def test_a_campaign_records_every_death_with_its_place_and_finishes(name, faults, scratch, shared_cluster):
+def test_a_campaign_records_every_death_with_its_place_finishes_and_exits_1(name, faults, scratch, shared_cluster):
     f = faults[name]
     cwd, env = scratch
     options = f.options if f.options else []
     proc = cli(cwd, env, "campaign", "--controller", f.controller, "--scenario", f.scenario, "--samples", "2",
                "--stop-time", "2", "--scheduler", shared_cluster.address, "--out", "camp", *options)
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 1, proc.stderr  # every run is in, and none completed
     assert_no_fatal_output(proc.stdout + proc.stderr)
     rows = [json.loads(line) for line in (cwd / "camp" / "runs.jsonl").read_text().splitlines()]
     assert sorted(r["index"] for r in rows) == [0, 1]
@@ -274,7 +280,8 @@ def test_a_campaign_records_every_death_with_its_place_and_finishes(name, faults
         assert r["fault"]["fmu"] == f.where.split()[0] or name == "leak", r
     summary = json.loads((cwd / "camp" / "summary.json").read_text())
     assert summary["statuses"] == {f.status: 2}
-    assert f"hfv-cosim: campaign: 2 of 2 runs died ({f.status} 2); runs.csv says where" in proc.stderr
+    assert one_error_line(proc) == (f"hfv-cosim: campaign: no run completed: 2 of 2 runs died ({f.status} 2); "
+                                    "runs.csv says where")
     left = [p.name for p in Path(shared_cluster.tmp).iterdir() if p.name != "hfv-cosim-fmus"]
     assert left == []  # on the workers' machine, no unpacked FMU and no supervision folder is left
 
@@ -282,7 +289,7 @@ def test_a_campaign_records_every_death_with_its_place_and_finishes(name, faults
 def test_a_margins_search_stops_where_a_trial_dies_and_says_so(faults, scratch, shared_cluster):
     cwd, env = scratch
     f = faults["segv"]
-    proc = cli(cwd, env, "margins", "--controller", f.controller, "--scenario", "small-step", "--stop-time", "2",
+    proc = cli(cwd, env, "margins", "--controller", f.controller, "--scenario", "small-step", "--stop-time", "20",
                "--scheduler", shared_cluster.address, "--out", "m")
     assert proc.returncode == 1
     says(one_error_line(proc), f)
@@ -305,7 +312,7 @@ def test_the_kernels_oom_killer_is_reported_as_out_of_memory(faults, scratch, tm
         _remove_cgroup(group)
     assert proc.returncode == 1, proc.stderr
     line = one_error_line(proc)
-    assert line.startswith("hfv-cosim: run out of memory: controller in fmi2DoStep from t = 0.2")
+    assert line.startswith("hfv-cosim: the run ran out of memory: controller in fmi2DoStep from t = 0.2")
     assert "the kernel's OOM killer ended the simulation process (SIGKILL)" in line
     assert json.loads((cwd / "out" / "metrics.json").read_text())["status"] == "out of memory"
 

@@ -44,6 +44,8 @@ def plant(build_dir: Path | str = DEFAULT_BUILD_DIR, choice: str = "fmi2") -> Pa
     if choice in PLANTS:
         return ensure_built(build_dir, PLANTS[choice])
     path = Path(choice)
+    if path.is_dir():
+        raise ConfigError(f"--plant: {choice}: is a directory, not an FMU file")
     if path.suffix != ".fmu" or not path.is_file():
         raise ConfigError(f"--plant: '{choice}' is neither {' nor '.join(PLANTS)} nor an existing .fmu file")
     return path
@@ -58,6 +60,8 @@ def controller(name_or_file: str, build_dir: Path | str = DEFAULT_BUILD_DIR) -> 
     """A controller FMU: one of CONTROLLERS by name, or a path to an .fmu."""
     if name_or_file.endswith(".fmu") or "/" in name_or_file:
         path = Path(name_or_file)
+        if path.is_dir():
+            raise ConfigError(f"{name_or_file}: is a directory, not a controller FMU file")
         if not path.is_file():
             raise ConfigError(f"controller FMU not found: {path}")
         return path

@@ -91,7 +91,10 @@ class Scenario:
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
 
 
-def _load_toml(path: Path) -> dict:
+def _load_toml(path: Path, kind: str) -> dict:
+    """A TOML file's tables; `kind` ('a system file') names what it should be when it is a directory."""
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory, not {kind}")
     if not path.is_file():
         raise ConfigError(f"{path}: file not found")
     try:
@@ -150,7 +153,7 @@ class _Reader:
 def load_system(path: Path | str) -> SystemFile:
     """Read and check a system file."""
     path = Path(path)
-    r = _Reader(_load_toml(path), path)
+    r = _Reader(_load_toml(path, "a system file"), path)
     description = r.get("description", str, "")
     order = r.strings("order")
     if "order" in r.data and not order:
@@ -228,14 +231,19 @@ def is_scenario(path: Path) -> bool:
 def find_scenario(name_or_file: str) -> Path:
     """A scenario file from a path or a name like 'nominal'."""
     p = Path(name_or_file)
-    if p.suffix == ".toml" or p.exists():
+    bare = p.suffix != ".toml" and p.name == name_or_file and name_or_file not in (".", "..")
+    if p.is_file() or (p.exists() or p.suffix == ".toml") and not bare:
+        if p.is_dir():
+            raise ConfigError(f"{p}: is a directory, not a scenario file")
         if not p.is_file():
             raise ConfigError(f"{p}: scenario file not found")
         return p
-    for d in scenario_dirs():
+    for d in scenario_dirs():  # a bare name: a folder of that name here (results, say) does not hide it
         candidate = d / f"{name_or_file}.toml"
         if candidate.is_file():
             return candidate
+    if p.is_dir():
+        raise ConfigError(f"{p}: is a directory, not a scenario file")
     known = sorted({f.stem for d in scenario_dirs() if d.is_dir() for f in d.glob("*.toml") if is_scenario(f)})
     raise ConfigError(f"no scenario '{name_or_file}' (known: {', '.join(known) or 'none'})")
 
@@ -243,7 +251,7 @@ def find_scenario(name_or_file: str) -> Path:
 def load_scenario(name_or_file: str) -> Scenario:
     """Read and check a scenario and the system file it names."""
     path = find_scenario(name_or_file)
-    r = _Reader(_load_toml(path), path)
+    r = _Reader(_load_toml(path, "a scenario file"), path)
     description = r.get("description", str, "")
     system_ref = r.get("system", str)
     system = load_system((path.parent / system_ref) if not Path(system_ref).is_absolute() else Path(system_ref))

@@ -148,6 +148,8 @@ def _distribution(table: dict, where: str) -> Distribution:
 def load_uncertainty(path: Path | str) -> Uncertainty:
     """Read and check an uncertainty file; errors name the file and the entry."""
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory, not an uncertainty file")
     if not path.is_file():
         raise ConfigError(f"{path}: uncertainty file not found")
     try:

@@ -12,6 +12,14 @@ runs, SIGINT instead sets `Interrupt.requested`:
   to its child runs);
 - a second Ctrl-C runs the `on_abort` callbacks (which leave readable files)
   and ends the process at once, exit 1.
+
+SIGTERM and SIGHUP (what a CI job's time limit or cancellation, `timeout`, `kill` and a
+closed terminal send) stop a command the same way, without the Ctrl-C line: `signal`
+says which arrived first, `terminated` whether it was one of those two, and a command
+that stops for one exits 128 + its number (143, 129; README's exit codes). What sends
+SIGTERM sends SIGKILL a few seconds later, so a command that has not ended
+`TERM_DEADLINE_SECONDS` after it aborts as on a second Ctrl-C (a build of an FMU, a
+cluster that is slow to close, ...).
 """
 
 from __future__ import annotations
@@ -23,8 +31,17 @@ import threading
 from typing import Callable
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # what stops a command at its next safe point
+TERM_DEADLINE_SECONDS = 1.6  # after SIGTERM or SIGHUP, the command is over within 2 s, cleanly or by abort
+
+
 class Interrupted(Exception):
-    """Ctrl-C arrived before anything was simulated."""
+    """Ctrl-C (or SIGTERM, SIGHUP) arrived before anything was simulated."""
+
+
+def signal_label(number: int | None) -> str:
+    """'Ctrl-C' for SIGINT (or a stop asked without a signal), else the signal's name ('SIGTERM')."""
+    return "Ctrl-C" if number in (None, signal.SIGINT) else signal.Signals(number).name
 
 
 class Interrupt:
@@ -36,21 +53,40 @@ class Interrupt:
         self.quiet = quiet
         self.requested = False
         self.presses = 0
+        self.signal: int | None = None  # the first of STOP_SIGNALS that arrived
         self._on_request: list[Callable[[], None]] = []
         self._on_abort: list[Callable[[], None]] = []
-        self._previous = None
+        self._on_signal: list[Callable[[int], None]] = []
+        self._previous: dict[int, object] = {}
 
-    def install(self) -> "Interrupt":
-        """Take SIGINT over for a new command (main thread only; elsewhere the default stays)."""
-        self.requested, self.presses = False, 0
+    @property
+    def terminated(self) -> bool:
+        """Whether the stop was asked by SIGTERM or SIGHUP (from outside), not by Ctrl-C."""
+        return self.signal in (signal.SIGTERM, signal.SIGHUP)
+
+    def exit_code(self, default: int) -> int:
+        """The exit code of a command that stopped for this interrupt: 128 + the signal for SIGTERM and SIGHUP."""
+        return 128 + self.signal if self.terminated else default
+
+    def install(self, outside: bool = False) -> "Interrupt":
+        """Take SIGINT over for a new command, and with `outside` (the command line's) SIGTERM and SIGHUP too
+        (main thread only; elsewhere the defaults stay). A library caller's process and a supervised child keep
+        the default of SIGTERM and SIGHUP: sent to a child from outside, they end it, and its supervisor says so."""
+        self.requested, self.presses, self.signal = False, 0, None
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
+            for sig in STOP_SIGNALS if outside else (signal.SIGINT,):
+                self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
     def uninstall(self) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-            self._previous = None
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
+        self._previous = {}
+
+    def on_signal(self, fn: Callable[[int], None]) -> Callable[[int], None]:
+        """fn(signal number) runs at every signal that arrives, before the request and abort callbacks."""
+        self._on_signal.append(fn)
+        return fn
 
     def on_request(self, fn: Callable[[], None]) -> Callable[[], None]:
         self._on_request.append(fn)
@@ -62,36 +98,55 @@ class Interrupt:
 
     def forget(self, fn: Callable[[], None]) -> None:
         """Drop fn from both lists."""
-        for lst in (self._on_request, self._on_abort):
+        for lst in (self._on_request, self._on_abort, self._on_signal):
             while fn in lst:
                 lst.remove(fn)
 
     def check(self, where: str) -> None:
         """Raise Interrupted if Ctrl-C was pressed (call only where nothing has been simulated yet)."""
         if self.requested:
-            raise Interrupted(f"interrupted {where}; nothing was simulated")
+            raise Interrupted(f"{self.stopped()} {where}; nothing was simulated")
+
+    def stopped(self) -> str:
+        """'interrupted' (Ctrl-C) or 'terminated by SIGTERM', for messages."""
+        return f"terminated by {signal_label(self.signal)}" if self.terminated else "interrupted"
 
     def _handle(self, signum, frame) -> None:
         self.presses += 1
+        if self.signal is None:
+            self.signal = signum
+        for fn in list(self._on_signal):
+            fn(signum)
         if self.quiet:
             self.requested = True
             return
         if not self.requested:
             self.requested = True
-            sys.stderr.write("\nhfv-cosim: Ctrl-C: stopping at the next communication point "
-                             "(press it again to abort at once)\n")
-            sys.stderr.flush()
+            if signum == signal.SIGINT:  # a person at a terminal; a signal from outside gets the command's one line
+                sys.stderr.write("\nhfv-cosim: Ctrl-C: stopping at the next communication point "
+                                 "(press it again to abort at once)\n")
+                sys.stderr.flush()
+            else:
+                deadline = threading.Timer(TERM_DEADLINE_SECONDS, self._abort,
+                                           (f"{signal_label(signum)}: not done within {TERM_DEADLINE_SECONDS:g} s; "
+                                            "aborted, partial files are kept",))
+                deadline.daemon = True
+                deadline.start()
             for fn in list(self._on_request):
                 fn()
             return
+        self._abort(f"aborted by a second {signal_label(signum)}; partial files are kept")
+
+    def _abort(self, line: str) -> None:
+        """Run the abort callbacks (which leave readable files), say so in one line and end the process now."""
         for fn in list(self._on_abort):
             try:
                 fn()
             except Exception:  # an abort leaves what it can
                 pass
-        sys.stderr.write("hfv-cosim: aborted by a second Ctrl-C; partial files are kept\n")
+        sys.stderr.write(f"hfv-cosim: {line}\n")
         sys.stderr.flush()
-        os._exit(1)
+        os._exit(self.exit_code(1))
 
 
 INTERRUPT = Interrupt()  # the command line's; library callers may pass their own to Master.run

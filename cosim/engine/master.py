@@ -42,6 +42,7 @@ from plant_fmu import fmi2_ctypes, fmi3_ctypes
 from plant_fmu.fmi3_ctypes import bind as fmi3_bind
 
 from .beacon import ENDING, HANDED, INITIALIZING, ROWS, STEPPING, Beacon
+from . import python_faults
 from .fmu_library import release_python_state, remove_unpacked, unload
 from .interrupt import Interrupt
 from .pacing import Pacer
@@ -110,6 +111,7 @@ class RunResult:
     recorded: int = 0  # rows recorded (and handed to the sinks); `time` keeps every `kept_every`-th
     kept_every: int = 1
     timing: StepTimes | None = None  # every FMU's call durations, and a paced run's frames (timing.py)
+    fault: dict | None = None  # a run that ended in a Discard or an Error: which FMU, which call, when and why
 
     def series(self, name: str) -> np.ndarray:
         """One recorded variable ('fmu.var') as an array over `time`."""
@@ -155,6 +157,20 @@ def type_of(v) -> str:
     return _FMI2_TYPE.get(v.type, v.type)
 
 
+def interface_problem(md) -> str | None:
+    """Why an FMU's model description (FMPy's) is not one the master can run, as the end of a sentence that
+    begins with the FMU's name ('is a model-exchange FMU (FMI 2.0) with no co-simulation interface; ...'),
+    or None: the master runs FMI 2.0 and 3.0 FMUs through their co-simulation interface."""
+    if md.fmiVersion not in FMI_VERSIONS:
+        return f"is an FMI {md.fmiVersion} FMU; hfv-cosim runs FMI 2.0 and 3.0 co-simulation FMUs"
+    if md.coSimulation is not None:
+        return None
+    if md.modelExchange is not None:
+        return (f"is a model-exchange FMU (FMI {md.fmiVersion}) with no co-simulation interface; hfv-cosim runs "
+                "co-simulation FMUs")
+    return f"has no co-simulation interface (FMI {md.fmiVersion}); hfv-cosim runs co-simulation FMUs"
+
+
 class _Loaded:
     """An FMU's model description and, once instantiated, its slave and raw functions."""
 
@@ -165,19 +181,23 @@ class _Loaded:
         self.parameters = comp.parameters
         self.sources = comp.sources
         where = f"{source}: FMU '{comp.name}'"
+        if self.path.is_dir():
+            raise ConfigError(f"{where}: {self.path}: is a directory, not an FMU file")
         if not self.path.is_file():
             raise ConfigError(f"{where}: file not found: {self.path}")
         problem = fmu_problem(self.path)
         if problem:
             raise ConfigError(f"{where}: {self.path}: {problem}")
         try:
-            self.md = read_model_description(str(self.path), validate=False)
+            md = read_model_description(str(self.path), validate=False)
         except Exception as exc:  # FMPy raises many kinds for a broken archive
             raise ConfigError(f"{where}: cannot read {self.path.name}: {exc}") from None
-        if self.md.fmiVersion not in FMI_VERSIONS or self.md.coSimulation is None:
-            raise ConfigError(f"{where}: {self.path.name} is not an FMI 2.0 or 3.0 co-simulation FMU "
-                              f"(fmiVersion {self.md.fmiVersion})")
+        problem = interface_problem(md)
+        if problem:
+            raise ConfigError(f"{where}: {self.path.name} {problem}")
+        self.md = md
         self.version = FMI_VERSIONS[self.md.fmiVersion]
+        self.python = python_faults.is_python_fmu(self.md.generationTool)
         self.calls = (("fmi2GetReal", "fmi2SetReal", "fmi2DoStep") if self.version == 2
                       else ("fmi3GetFloat64", "fmi3SetFloat64", "fmi3DoStep"))  # for messages
         self.vars = {v.name: v for v in self.md.modelVariables}
@@ -216,8 +236,12 @@ class _Loaded:
         self.mark("load")
         slave = cls(guid=self.md.guid, unzipDirectory=self.unzip_dir, modelIdentifier=ident, instanceName=self.name)
         self.lib = ctypes.CDLL(str(self.library))  # same library, our own signatures and reference
-        # Log what the FMU reports about warnings and failures, not its debug chatter.
+        # Log what the FMU reports about warnings and failures, not its debug chatter. pythonfmu logs an
+        # exception of the FMU's Python code in the category '' (python_faults.py).
         status_categories = [c.name for c in self.md.logCategories if c.name.startswith("logStatus")]
+        if self.python and status_categories:
+            status_categories.append("")
+        python_faults.forget(self.name)
         self.mark("instantiate")
         try:
             if self.version == 2:
@@ -229,6 +253,8 @@ class _Loaded:
             raise ConfigError(f"FMU '{self.name}' ({self.path.name}) failed to instantiate: "
                               f"{self.message() or exc}") from None
         self.slave = slave
+        if self.python:  # its callbacks leave the explanation of an exception (python_faults.py)
+            python_faults.watch(str(Path(self.unzip_dir) / "resources"), self.md.modelName)
         if status_categories:
             self.mark("setDebugLogging")
             self.slave.setDebugLogging(True, status_categories)
@@ -301,8 +327,11 @@ class _Loaded:
         return bool(terminated.value), last.value
 
     def message(self) -> str:
-        """The FMU's last logged warning or failure, or ''."""
-        return self.log.last(1)
+        """Why the FMU's last call failed, or '': the exception its Python code raised (type, text and the line
+        of its own file), else the FMU's log lines of the failure (those of Discard status or worse at the end
+        of its log), else its last logged warning."""
+        fault = python_faults.take(self.name) if self.python else None
+        return fault or self.log.failure() or self.log.last(1)
 
     def close(self) -> None:
         """Terminate and free the instance, release the library, then remove the unpacked folder.
@@ -352,9 +381,12 @@ class Master:
             raise ConfigError(f"{src}: order {self.order} must list every FMU once: {names}")
         self._check_parameters()
         self.connections = self._check_connections()
+        self._check_driven_inputs()
         self._check_contracts()
         self.record = self._check_record()
         self.calls = self._declare_calls()
+        self.fault: dict | None = None  # the last run's Discard or Error (RunResult.fault)
+        self.check_finite = True  # look for values that are not finite between chunks (a benchmark turns it off)
 
     def _declare_calls(self) -> list[tuple[str, str]]:
         """The (FMU, FMI call) pairs the beacon's codes stand for; gives each FMU its codes."""
@@ -418,6 +450,20 @@ class Master:
             seen[(dc, dv)] = src_ref
             out.append((sc, sv, dc, dv))
         return out
+
+    def _check_driven_inputs(self) -> None:
+        """Refuse a value set for an input that a connection drives: the connection overwrites it at every step,
+        so the value would be accepted and do nothing."""
+        driven = {(dc, dv): (sc, sv) for sc, sv, dc, dv in self.connections}
+        for f in self.fmus.values():
+            for name in f.parameters:
+                if (f.name, name) in driven:
+                    sc, sv = driven[(f.name, name)]
+                    where = f"{f.sources.get(name, self.system.source)}: parameters of '{f.name}'"
+                    raise ConfigError(
+                        f"{where}: '{f.name}.{name}' is an input driven by the connection {sc}.{sv} -> "
+                        f"{f.name}.{name}, which overwrites it at every step; set a parameter instead (of "
+                        f"'{f.name}', or of '{sc}', its producer)")
 
     def _check_contracts(self) -> None:
         for name, contract in self.system.contracts.items():
@@ -505,6 +551,7 @@ class Master:
     def _run(self, stop_time, step, scheme, start_time, record_every, progress, sinks, keep_rows, intr, n_steps,
              last_step, beacon: Beacon, timing: bool, realtime: float | None, step_times) -> RunResult:
         wall0 = time.perf_counter()
+        self.fault, self._h = None, step
         keeper = SeriesKeeper(keep_rows)
         sinks = [keeper, *sinks]
         with self.session(start_time, stop_time, intr, beacon) as plan:
@@ -540,6 +587,8 @@ class Master:
                         measured.later(done - k, k, start_time, step, half)
                     elif measured is not None:
                         measured.fold(done - k, k, start_time, step, half)
+                    if not failure and self.check_finite:  # every chunk: what its steps produced is finite
+                        failure = self._check_finite(block, start_time + done * step)
                     if failure:
                         status, reason = failure
                         if status == "interrupted" and done % record_every:
@@ -577,7 +626,8 @@ class Master:
         return RunResult(names=plan.names, time=times, values=values, status=status, reason=reason, steps=done,
                          start_time=start_time, end_time=end_time, stop_time=stop_time, step=step,
                          scheme=scheme, wall_time=time.perf_counter() - wall0, loop_time=loop_time, log=plan.log,
-                         recorded=keeper.seen, kept_every=keeper.stride, timing=measured)
+                         recorded=keeper.seen, kept_every=keeper.stride, timing=measured,
+                         fault=self.fault if status in ("discard", "error") else None)
 
     @contextmanager
     def session(self, start_time: float, stop_time: float, interrupt: Interrupt | None = None,
@@ -654,6 +704,7 @@ class Master:
             inputs.sort(key=lambda c: c[0])  # group by source: one getReal per source FMU
             in_vrs = buf([f.vars[c[3]].valueReference for c in inputs], np.uint32)
             in_values = buf(np.zeros(len(inputs)), np.float64)
+            values = keep[-1]
             exchanges = []
             i = 0
             while i < len(inputs):
@@ -666,7 +717,7 @@ class Master:
                                           j - i, in_values + 8 * i, src.codes["getReal"]))
                 i = j
             stages.append(Stage(f, exchanges, f.set_real, f.do_step, f.handle, in_vrs, len(inputs), in_values,
-                                f.codes["setReal"], f.codes["doStep"]))
+                                f.codes["setReal"], f.codes["doStep"], inputs, values))
         probes = []
         col = 0
         for f in fmus:
@@ -694,6 +745,8 @@ class Master:
         Generated rather than interpreted because the interpreted loop's attribute loads cost more
         than the FMI calls of a small system (docs/master.md, "What the master costs"). The text is
         made here from integers and names of our own only."""
+        # For _failure's blame of a value that is not finite, and _check_finite's of a refused record.
+        self._stages, self._probes, self._jacobi = plan.stages, plan.probes, jacobi
         env: dict = {"fail": self._failure, "clk": time.perf_counter_ns,
                      "INTERRUPTED": ("interrupted", "interrupted by the user (Ctrl-C)")}
         timed = times is not None
@@ -711,7 +764,7 @@ class Master:
             if st.n_in:
                 body.append((i, "set/get", f"mark[1] = {st.set_code}",
                              f"s = s{i}({st.handle}, {st.in_vrs}, {st.n_in}, {st.in_values})",
-                             f"if s > 1: return fail(F{i}, s, F{i}.calls[1], t), k"))
+                             f"if s > 1: return fail(F{i}, s, F{i}.calls[1], t, {i}), k"))
             body.append((i, "doStep", f"mark[1] = {st.step_code}", f"s = d{i}({st.handle}, t, dt, 1)",
                          f"if s > 1: return fail(F{i}, s, F{i}.calls[2], t), k"))  # a Warning is logged; goes on
         calls, spans = [], {}  # spans: (FMU index, channel) -> the clock differences that add up to it
@@ -747,7 +800,7 @@ class Master:
             env[f"r{i}"] = p.get_real
             rec += [f"mark[1] = {p.code}",
                     f"if r{i}({p.handle}, {p.vrs}, {p.n}, base_at + {8 * p.col}) > 1: "
-                    f"block.values[row, {p.col}:{p.col + p.n}] = nan"]
+                    f"block.refuse({i}, {p.col}, {p.n}, row, t + dt)"]
         rec += ["block.times[row] = t + dt", "row += 1", "block.row = row", f"block.count[{ROWS}] = row",
                 "if row == block.size:", "    mark[1] = 0", "    block.flush()"]
         env["nan"] = math.nan
@@ -767,9 +820,18 @@ class Master:
         exec("\n".join(lines), env)  # noqa: S102 (integers and our own names only)
         return env["steps"]
 
-    def _failure(self, f: _Loaded, status: int, call: str, t: float) -> tuple[str, str]:
+    def _failure(self, f: _Loaded, status: int, call: str, t: float, stage: int | None = None) -> tuple[str, str]:
+        """(status, reason) of an FMI call that failed at the step from t; `stage`: the index of the FMU whose
+        set call it was, so that a value that is not finite is blamed on the FMU that produced it."""
+        if stage is not None:
+            blamed = self._blame_inputs(self._stages[stage], stage, t)
+            if blamed:
+                return blamed
         name = STATUS[status] if 0 <= status < len(STATUS) else str(status)
-        message = f.message() or f"{call} returned {name}"
+        explained = f.message()
+        message = explained or f"{call} returned {name}"
+        self.fault = {"fmu": f.name, "call": call, "fmi_status": name, "call_time": t, "message": explained,
+                      "python": bool(f.python and explained and python_faults.take(f.name))}
         if status == 2:
             terminated, last = f.discard_detail(call)
             detail = f"last successful time {last:.6g}" if math.isfinite(last) else ""
@@ -777,7 +839,49 @@ class Master:
                 detail = (detail + ", " if detail else "") + "terminated"
             return "discard", (f"{f.name} discarded the step from t={t:.6g}: {message}"
                                + (f" ({detail})" if detail else ""))
-        return "error", f"{f.name}: {call} at t={t:.6g} returned {name}: {message}"
+        return "error", f"{f.name} in {call} from t = {t:.6g} s returned {name}" + (f": {explained}" if explained else "")
+
+
+    def _blame_inputs(self, st: "Stage", index: int, t: float) -> tuple[str, str] | None:
+        """If an input value of this stage is not finite: the error of the FMU whose output it was, at the
+        communication point it was produced (in a Gauss-Seidel step, after the step of a producer that
+        comes before the consumer)."""
+        bad = np.flatnonzero(~np.isfinite(st.values))
+        if not len(bad):
+            return None
+        src, var, dst, dvar = st.inputs[bad[0]]
+        ahead = not self._jacobi and [s.fmu.name for s in self._stages].index(src) < index
+        return self._non_finite(src, var, float(st.values[bad[0]]), t + (self._h if ahead else 0.0),
+                                f"{dst}.{dvar}")
+
+    def _non_finite(self, fmu: str, var: str, value: float, t: float, drives: str | None = None) -> tuple[str, str]:
+        """The error of an FMU whose output is NaN or infinite ('controller output Phi = nan at t = 0.201 s')."""
+        f = self.fmus[fmu]
+        what = "output" if f.vars[var].causality == "output" else f.vars[var].causality
+        reason = f"{fmu} {what} {var} = {value!r} at t = {t:.6g} s" + (f" (it drives {drives})" if drives else "")
+        self.fault = {"fmu": fmu, "call": None, "fmi_status": None, "call_time": t, "message": reason,
+                      "python": False, "variable": var, "value": repr(value)}
+        return "error", reason
+
+    def _check_finite(self, block: "_Block", t: float) -> tuple[str, str] | None:
+        """Between chunks of steps: a recorded value or an input value that is not finite ends the run as the
+        producing FMU's error; so does a get call of a record that an FMU refused. None if all is well."""
+        block.check()
+        if block.refused is not None:
+            probe, when = block.refused
+            f = self._probes[probe].fmu
+            return self._failure(f, 3, f.calls[0], when)
+        if block.bad is not None:
+            when, col, value = block.bad
+            fmu, var = self.record[col]
+            source = next(((sc, sv) for sc, sv, dc, dv in self.connections if (dc, dv) == (fmu, var)), None)
+            if source:  # a recorded input: its producer is to blame
+                return self._non_finite(*source, value, when, f"{fmu}.{var}")
+            return self._non_finite(fmu, var, value, when)
+        for i, st in enumerate(self._stages):
+            if st.n_in and not np.isfinite(st.values).all():
+                return self._blame_inputs(st, i, t - self._h)
+        return None
 
 
 @dataclass(slots=True)
@@ -808,6 +912,8 @@ class Stage:
     in_values: int  # address of the input values
     set_code: int  # the beacon's codes of its set and doStep calls
     step_code: int
+    inputs: list  # the connections (src, var, dst, var) into its input values, in their order
+    values: np.ndarray  # its input values (what in_values points to)
 
 
 @dataclass(slots=True)
@@ -870,9 +976,31 @@ class _Block:
         self.handed = 0  # rows at the start already handed on (slot 8 of the beacon)
         self.piece: list[int] | None = None  # rows a .. b-1 on their way: [a, b, the next sink]
         self.last = time.perf_counter()
+        self.checked = 0  # rows at the start already looked at by check()
+        self.bad: tuple[float, int, float] | None = None  # the first value not finite: (time, column, value)
+        self.refused: tuple[int, float] | None = None  # the first get call of a record refused: (probe, time)
+
+    def refuse(self, probe: int, col: int, n: int, row: int, t: float) -> None:
+        """A probe's get call failed at time t: its columns of the row are NaN, and the first refusal is kept."""
+        self.values[row, col:col + n] = math.nan
+        if self.refused is None:
+            self.refused = (probe, t)
+
+    def check(self) -> None:
+        """Look for a value that is not finite in the rows recorded since the last look (before rows leave the
+        block, and between chunks of steps); the first one found is kept in `bad`."""
+        if self.row > self.checked:
+            if self.bad is None:
+                rows = self.values[self.checked:self.row]
+                finite = np.isfinite(rows)
+                if not finite.all():
+                    r, c = np.argwhere(~finite)[0]
+                    self.bad = (float(self.times[self.checked + r]), int(c), float(rows[r, c]))
+            self.checked = self.row
 
     def flush(self) -> None:
         """Hand every row not yet handed on to the sinks; the block starts empty."""
+        self.check()
         if self.piece is not None:
             a, b, i = self.piece
             for sink in self.sinks[i:]:
@@ -881,7 +1009,7 @@ class _Block:
         if self.row > self.handed:
             for sink in self.sinks:
                 sink.write(self.times[self.handed:self.row], self.values[self.handed:self.row])
-        self.row = self.handed = 0
+        self.row = self.handed = self.checked = 0
         self.count[ROWS] = self.count[HANDED] = 0
         self.last = time.perf_counter()
 
@@ -894,6 +1022,7 @@ class _Block:
         if self.piece is None:
             if self.row == self.handed:
                 return
+            self.check()
             self.piece = [self.handed, min(self.row, self.handed + rows), 0]
         a, b, i = self.piece
         self.sinks[i].write(self.times[a:b], self.values[a:b])
@@ -902,7 +1031,7 @@ class _Block:
             return
         self.piece = None
         if b == self.row:
-            self.row = self.handed = 0
+            self.row = self.handed = self.checked = 0
             self.count[ROWS] = self.count[HANDED] = 0
         else:
             self.handed = self.count[HANDED] = b

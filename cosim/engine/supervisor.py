@@ -14,7 +14,14 @@ says how and where, in one line, and the caller keeps everything that was writte
 - memory of its own above `Limits.max_memory_mb` (resident, less the pages it still shares with
   the process it was forked from): stopped, `out of memory`;
 - wall time above `Limits.timeout`: asked to stop at its next communication point,
-  stopped outright if it does not within `GRACE_SECONDS`, `timeout`.
+  stopped outright if it does not within `GRACE_SECONDS`, `timeout`;
+- SIGTERM or SIGHUP to the supervising command: the child is asked to stop at its next
+  communication point and stopped outright if it does not within `TERM_GRACE_SECONDS`,
+  `terminated`; the same signals sent to the child itself from outside end it (their default
+  action), `terminated` too: a signal from outside is never taken for a fault of the FMU in its call.
+
+While no communication point completes for `STALL_SECONDS`, `on_stall` is told where the run
+is, again after twice as long, and so on.
 
 The child writes Python's own traceback (faulthandler) into the supervision folder when
 it crashes, or when the parent asks before stopping it, so the one line can also name
@@ -48,11 +55,15 @@ from typing import Any, Callable
 from .beacon import BEACON_FILE, DELIVERED, STEPPING, Beacon, Reading
 from .interrupt import Interrupt
 
-DIED = ("crashed", "timeout", "out of memory")  # the statuses of a process that did not end by itself
+DIED = ("crashed", "timeout", "out of memory", "terminated")  # the statuses of a process that did not end by itself
 DEFAULT_MAX_MEMORY_MB = 4096.0  # resident memory a simulation process may use unless told otherwise
 MIN_MEMORY_MB = 64.0  # the least limit accepted: the simulation process alone (about 40 MB) would pass less
 POLL_SECONDS = 0.01  # how often the parent looks at the child's exit, memory and clock
 GRACE_SECONDS = 2.0  # after its time is up, how long a child has to stop at its next communication point
+TERM_GRACE_SECONDS = 1.0  # after SIGTERM or SIGHUP: the command must have written everything within 2 s
+# How long no communication point may complete before the run says so (HFV_COSIM_STALL_SECONDS: for tests).
+STALL_SECONDS = float(os.environ.get("HFV_COSIM_STALL_SECONDS", "30"))
+OUTSIDE_SIGNALS = (signal.SIGTERM, signal.SIGHUP)  # a child that dies of one of these was stopped from outside
 TRACEBACK = "traceback.txt"
 DELIVERY = "delivery.pickle"
 
@@ -169,6 +180,17 @@ def child_setup(folder: Path, parent: int | None = None) -> None:
     faulthandler.register(signal.SIGUSR1, file=tb, all_threads=True, chain=False)
 
 
+PARENT_ENV = "HFV_COSIM_PARENT"  # set for a child command: the pid of the process it must not outlive
+
+
+def die_with_parent_from_env() -> None:
+    """In a command started by another (compare's runs): end with it, as `child_setup` does for a supervised
+    child, when the environment names the parent (the variable is then removed, for this process's own children)."""
+    parent = os.environ.pop(PARENT_ENV, "")
+    if parent.isdigit():
+        _die_with(int(parent))
+
+
 def _die_with(parent: int) -> None:
     """Linux: the kernel sends SIGKILL to this process when its parent dies (a parent killed with SIGKILL included)."""
     try:
@@ -186,10 +208,12 @@ class Supervised:
 
     def __init__(self, limits: Limits = Limits(), interrupt: Interrupt | None = None,
                  progress: Callable[[float], None] | None = None, what: str = "the simulation process",
-                 columns: int = 0):
+                 columns: int = 0, on_stall: Callable[[str], None] | None = None):
         """progress: called with the simulated time of every poll once the child steps; columns: the recorded
-        columns, so that the beacon holds a block of rows that wide."""
+        columns, so that the beacon holds a block of rows that wide; on_stall: called with one line when no
+        communication point has completed for STALL_SECONDS (then 2x, 4x, ... as long)."""
         self.limits, self.interrupt, self.progress, self.what = limits, interrupt, progress, what
+        self.on_stall = on_stall
         self.columns = columns
         sweep_stale()
         self.folder = Path(tempfile.mkdtemp(prefix=f"{FOLDER_PREFIX}{os.getpid()}-"))
@@ -223,6 +247,8 @@ class Supervised:
                 code = 1
                 try:
                     os.setpgid(0, 0)
+                    for sig in OUTSIDE_SIGNALS:  # the parent's handlers are not this process's: from outside, end it
+                        signal.signal(sig, signal.SIG_DFL)
                     child_setup(self.folder, parent)
                     code = self._deliver(work)
                 finally:
@@ -328,6 +354,8 @@ class Supervised:
         pidfd = _pidfd(self.pid)
         status = usage = None
         interrupted = False
+        terminating = False  # the command got SIGTERM or SIGHUP: the child has TERM_GRACE_SECONDS to deliver
+        stall = _StallWatch(self.beacon, self.on_stall, t0)
         try:
             while True:
                 try:
@@ -355,6 +383,7 @@ class Supervised:
                     self._forward()
                     continue
                 now = time.monotonic()
+                stall.poll(now)
                 own = 0.0
                 if stopping is None and rss > check_kb:
                     # Resident memory counts the pages the child still shares with this process since the fork;
@@ -362,7 +391,8 @@ class Supervised:
                     own = _private_kb(self.pid)
                     check_kb = rss + (limit_kb - own)
                 if stopping is None and own > limit_kb:
-                    stopping = Ending("out of memory", f"{self.what} used {own / 1024:.0f} MB of its own, more than "
+                    stopping = Ending("out of memory", f"{self.what} used {own / 1024:.1f} MB of its own, "
+                                      f"{'more than' if round(own / 1024, 1) > self.limits.max_memory_mb else 'at'} "
                                       f"its limit of {self.limits.max_memory_mb:g} MB{self._grew(growth)}",
                                       self.beacon.read())
                     # Memory may grow while the dump is awaited; on a loaded machine the child can need more
@@ -375,6 +405,16 @@ class Supervised:
                     stopping.python_frame = innermost_frame(self._dump())  # where it is stuck
                     self._signal(signal.SIGINT)  # a run that is only slow stops at its next communication point
                     grace_end = now + GRACE_SECONDS
+                elif stopping is None and not terminating and self.interrupt is not None and self.interrupt.terminated:
+                    terminating = True  # asked to stop at its next communication point already (_forward)
+                    grace_end = now + TERM_GRACE_SECONDS
+                elif terminating and stopping is None and now > grace_end:
+                    name = signal_name(self.interrupt.signal)
+                    stopping = Ending("terminated", f"stopped by {name} to hfv-cosim; {self.what} did not reach its "
+                                      f"next communication point within {TERM_GRACE_SECONDS:g} s", self.beacon.read())
+                    stopping.python_frame = innermost_frame(self._dump(wait=0.2))
+                    self.kill()
+                    grace_end = math.inf
                 elif now > grace_end:
                     self.kill()
                     grace_end = math.inf
@@ -457,6 +497,8 @@ class Supervised:
         reading = self.beacon.read()
         if os.WIFSIGNALED(status):
             sig = os.WTERMSIG(status)
+            if sig in OUTSIDE_SIGNALS and not self._killed_by_us:
+                return Ending("terminated", f"{self.what} was sent {signal_name(sig)} from outside hfv-cosim", reading)
             if sig == signal.SIGKILL and not self._killed_by_us:
                 if oom_watch.killed(self.pid):
                     return Ending("out of memory", f"the kernel's OOM killer ended {self.what} (SIGKILL)", reading)
@@ -497,6 +539,29 @@ class Supervised:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class _StallWatch:
+    """Tells `on_stall` when the beacon's communication point has not moved for STALL_SECONDS, then after 2x, 4x,
+    ... as long (the call in progress and the simulated time, from the beacon)."""
+
+    def __init__(self, beacon: Beacon | None, on_stall: Callable[[str], None] | None, now: float):
+        self.beacon, self.on_stall = beacon, on_stall
+        self.key: tuple | None = None
+        self.since = now
+        self.next = STALL_SECONDS
+
+    def poll(self, now: float) -> None:
+        """Called at every poll of the child."""
+        if self.on_stall is None or self.beacon is None:
+            return
+        key = (self.beacon.slots[2], self.beacon.slots[3])  # the step's start time (its bits) and the phase
+        if key != self.key:
+            self.key, self.since, self.next = key, now, STALL_SECONDS
+            return
+        if now - self.since >= self.next:
+            self.on_stall(f"no progress for {now - self.since:.0f} s: {self.beacon.read().where()}")
+            self.next *= 2
 
 
 def run_command(argv: list[str], input: str | None = None, limits: Limits = Limits(),

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import catalog
+from ..engine import python_faults
 from ..engine.beacon import Beacon
 from ..engine.interrupt import INTERRUPT
 from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, Limits, Supervised
@@ -74,10 +75,18 @@ def _floor(master, seconds: float, step: float, marks: bool = False, records: bo
         return 1e6 * (time.perf_counter() - t0) / n
 
 
-def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None = None, timing: bool = True) -> float:
-    """µs per step of the master's loop (timing: with its step timing, as every run measures)."""
+def _ours(master, seconds: float, step: float, scheme: str, csv_dir: Path | None = None, timing: bool = True,
+          checks: bool = True) -> float:
+    """µs per step of the master's loop (timing: with its step timing, as every run measures; checks: with its
+    checks for values that are not finite and the explanations of Python FMUs' exceptions, as every run)."""
     sinks = [CsvStream(csv_dir / "result.csv")] if csv_dir else []
-    r = master.run(seconds, step, scheme, record_every=10, sinks=sinks, interrupt=INTERRUPT, timing=timing)
+    master.check_finite = checks
+    python_faults.set_active(checks)
+    try:
+        r = master.run(seconds, step, scheme, record_every=10, sinks=sinks, interrupt=INTERRUPT, timing=timing)
+    finally:
+        master.check_finite = True
+        python_faults.set_active(True)
     for sink in sinks:
         sink.finish()
     if r.status != "ok":
@@ -148,6 +157,8 @@ def measure(scenario: str = "nominal", controller: str | None = None, seconds: f
             "(b) hfv-cosim master, Jacobi": lambda: _ours(master, seconds, step, "jacobi"),
             "(b) ... Gauss-Seidel, no step timing": lambda: _ours(master, seconds, step, "gauss-seidel",
                                                                  timing=False),
+            "(b) ... no step timing, no fault checks": lambda: _ours(master, seconds, step, "gauss-seidel",
+                                                                    timing=False, checks=False),
             "(b) ... Gauss-Seidel, streaming result.csv": lambda: _ours(master, seconds, step, "gauss-seidel",
                                                                        Path(tmp)),
             "(a) floor, Python reference": lambda: _floor(python_ref, seconds, step),
@@ -194,4 +205,7 @@ def main(args) -> int:
     print(f"  step timing (a clock reading after every FMI call, folded every {CHUNK} steps) costs "
           f"{timed - untimed:+.2f} µs per step: {100 * (timed - untimed) / (1e6 * sc.step):+.2f} % of the "
           f"{1e3 * sc.step:g} ms frame")
+    checked = figures["(b) ... no step timing, no fault checks"]
+    print(f"  the fault checks (values not finite, between chunks; Python FMUs' exceptions explained) cost "
+          f"{untimed - checked:+.2f} µs per step")
     return 0

@@ -12,11 +12,13 @@ there. At the end: `runs.csv`, `summary.md`, `summary.json` and figures.
 from __future__ import annotations
 
 import csv
+import fcntl
 import hashlib
 import io
 import json
 import math
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -30,7 +32,7 @@ from ..config.scenario import load_scenario, to_system
 from ..config.uncertainty import load_uncertainty
 from ..engine.interrupt import INTERRUPT, Interrupt
 from ..engine.master import ConfigError, Master
-from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, Limits, run_command
+from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, FOLDER_PREFIX, Limits, run_command
 from ..reporting.results import atomic_file, probe_outputs, write_json
 
 if TYPE_CHECKING:
@@ -50,20 +52,73 @@ def flat_parameters(overrides: dict[str, dict]) -> dict:
     return {f"{fmu}.{k}": v for fmu, values in overrides.items() for k, v in values.items()}
 
 
+FMU_CACHE = "hfv-cosim-fmus"  # the workers' FMU files, by content, in the temporary directory
+CACHE_LOCK = ".lock"  # shared while an entry is used or written, exclusive while the cache is swept
+CACHE_MAX_AGE = 86400.0  # s: an FMU no run used for a day is removed
+CACHE_MAX_BYTES = 1 << 30  # beyond this size, the least recently used FMUs are removed
+CACHE_GRACE = 900.0  # s: nothing used more recently is removed, whatever the size: a run may be about to open it
+
+
 def _fmu_cache() -> Path:
-    d = Path(tempfile.gettempdir()) / "hfv-cosim-fmus"
+    """The folder of the FMU cache on this machine (made on first use)."""
+    d = Path(tempfile.gettempdir()) / FMU_CACHE
     d.mkdir(exist_ok=True)
     return d
 
 
 def materialize(sha: str, blob: bytes) -> Path:
-    """The FMU with this content as a local file on this machine (written once, atomically)."""
-    path = _fmu_cache() / f"{sha}.fmu"
-    if not path.exists():
-        tmp = path.with_suffix(f".{os.getpid()}.part")
-        tmp.write_bytes(blob)
-        os.replace(tmp, path)
+    """The FMU with this content as a local file on this machine (written once, atomically), marked as used
+    now (its mtime); then the cache is swept (sweep_fmu_cache)."""
+    cache = _fmu_cache()
+    path = cache / f"{sha}.fmu"
+    with open(cache / CACHE_LOCK, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_SH)  # no sweep runs between this use and the next sweep's look at it
+        try:
+            os.utime(path)
+        except FileNotFoundError:
+            tmp = path.with_suffix(f".{os.getpid()}.part")
+            tmp.write_bytes(blob)
+            os.replace(tmp, path)
+        except PermissionError:
+            pass  # another user's entry: used as it is
+    sweep_fmu_cache(cache)
     return path
+
+
+def sweep_fmu_cache(cache: Path, max_age: float = CACHE_MAX_AGE, max_bytes: int = CACHE_MAX_BYTES,
+                    grace: float = CACHE_GRACE) -> list[Path]:
+    """Remove the cache's files no run used for `max_age` seconds, and the least recently used beyond `max_bytes`
+    in all; never one used within `grace` seconds. The files removed.
+
+    Race-safe across the workers of a machine: a use marks its file under a shared lock of the cache and a sweep
+    holds it exclusively, so a sweep sees every use made before it, and a file used after it is written anew.
+    While another process holds the lock, the sweep is left to the next use."""
+    removed: list[Path] = []
+    with open(cache / CACHE_LOCK, "a") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return removed
+        entries = []
+        for path in cache.iterdir():
+            try:
+                st = path.lstat()
+            except FileNotFoundError:
+                continue
+            if path.name != CACHE_LOCK and path.is_file() and not path.is_symlink():
+                entries.append((st.st_mtime, st.st_size, path))
+        now, total = time.time(), sum(size for _, size, _ in entries)
+        for mtime, size, path in sorted(entries):  # least recently used first
+            if now - mtime <= grace:
+                break
+            if now - mtime > max_age or total > max_bytes:
+                try:
+                    path.unlink()
+                except OSError:  # gone already, or another user's
+                    continue
+                total -= size
+                removed.append(path)
+    return removed
 
 
 def run_task(task: dict, *blobs: bytes) -> dict:
@@ -119,6 +174,8 @@ def tls_security(ca_file: str, cert_file: str, key_file: str) -> Security:
     role this process takes (client, and the scheduler and workers of a local cluster).
     """
     for what, path in (("CA file", ca_file), ("certificate", cert_file), ("key", key_file)):
+        if Path(path).is_dir():
+            raise ConfigError(f"TLS {what} {path}: is a directory, not a PEM file")
         if not Path(path).is_file():
             raise ConfigError(f"TLS {what} not found: {path}")
     from distributed.security import Security  # heavy: imported on use
@@ -138,9 +195,54 @@ def _client(workers: int, scheduler: str | None, security: Security | None = Non
         except Exception as exc:  # refused, TLS handshake failed, timed out, plain tcp:// with TLS required
             reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
             raise ConfigError(f"cannot connect to the Dask scheduler at {scheduler}: {reason}") from None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=40, security=security)
-    return Client(cluster, security=security), cluster
+    # The workers' scratch space in a folder of this command's (swept like a supervision folder if the command
+    # is killed), and each worker ends with this process (worker_watch.py).
+    scratch = tempfile.mkdtemp(prefix=f"{FOLDER_PREFIX}{os.getpid()}-dask-")
+    # The resource tracker of the workers' semaphores outlives a command that aborts and would warn of them on its
+    # stderr as it cleans them up (it inherits this environment).
+    os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"),
+                                                          "ignore::UserWarning:multiprocessing.resource_tracker"]))
+    try:
+        import dask  # heavy: imported on use (the scheduler's own scratch space follows this setting)
+
+        dask.config.set({"temporary-directory": scratch})
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=40, security=security, local_directory=scratch,
+                               preload=["cosim.jobs.worker_watch"])
+    except BaseException:
+        shutil.rmtree(scratch, ignore_errors=True)
+        raise
+    return Client(cluster, security=security), _OwnCluster(cluster, scratch)
+
+
+class _OwnCluster:
+    """A local cluster of this command's and its scratch folder: `close` ends the one and removes the other."""
+
+    def __init__(self, cluster, scratch: str):
+        self.cluster, self.scratch = cluster, scratch
+
+    def close(self) -> None:
+        try:
+            self.cluster.close()
+        finally:
+            shutil.rmtree(self.scratch, ignore_errors=True)
+
+    def abandon(self) -> None:
+        """Leave the cluster to end with this process (its workers watch it: worker_watch.py); remove its
+        scratch folder now."""
+        shutil.rmtree(self.scratch, ignore_errors=True)
+
+
+def close_cluster(client, cluster: "_OwnCluster | None", interrupt: Interrupt) -> None:
+    """Close the client and a local cluster; after SIGTERM or SIGHUP, when closing a cluster gracefully takes
+    longer than the command has (several seconds with runs in flight), leave it to end with the process."""
+    if interrupt.terminated:
+        if cluster is not None:
+            cluster.abandon()
+        return
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def success(row: dict, bounds: dict[str, tuple[float, float]]) -> bool:
@@ -293,16 +395,15 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
             _collect(client, tasks, blobs, shas, key, samples, len(done), ok_count, sc.bounds, runs_file, done,
                      progress, interrupt)
         finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            close_cluster(client, cluster, interrupt)
     elapsed = time.perf_counter() - t_start
     rows = [done[i] for i in sorted(done)]
     columns = sorted(expanded) + ([unc.per_run_seed] if unc.per_run_seed else [])
     return write_summary(sc, controller, rows, columns, out_dir,
                          {"elapsed": elapsed, "new_runs": len(tasks),
                           "workers": workers if scheduler is None else scheduler},
-                         not_causes=[unc.per_run_seed] if unc.per_run_seed else [])
+                         not_causes=[unc.per_run_seed] if unc.per_run_seed else [],
+                         draw=not interrupt.terminated)  # after SIGTERM the command has no time for figures
 
 
 def _spearman(x: np.ndarray, y: np.ndarray) -> float:
@@ -313,8 +414,8 @@ def _spearman(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], out_dir: Path,
-                  timing: dict, not_causes: list[str] = ()) -> dict:
-    """runs.csv, summary.json, summary.md and figures from all the rows of a campaign.
+                  timing: dict, not_causes: list[str] = (), draw: bool = True) -> dict:
+    """runs.csv, summary.json, summary.md and (draw) figures from all the rows of a campaign.
 
     not_causes: parameters left out of the influence ranking (a per-run noise seed).
     """
@@ -364,8 +465,9 @@ def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], 
                          "parameters": r.get("parameters", {})} for r in worst]
     summary["failed"] = [{"index": r["index"], "status": r.get("status"), "reason": r.get("reason", "")}
                          for r in failed]
+    figures = _figures(sc, rows, completed, influence, out_dir, controller) if draw else []
+    summary["figures"] = [p.name for p in figures]  # none when no run completed
     write_json(out_dir / "summary.json", summary)
-    figures = _figures(sc, rows, completed, influence, out_dir, controller)
     lines = [f"# Campaign: {sc.name} with {controller}", "",
              f"{n} runs; success (ended ok and within the scenario's bounds "
              f"{', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in sc.bounds.items())}): "
@@ -379,7 +481,11 @@ def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], 
         if influence.get(name):
             lines.append("  - most influential (|Spearman rho|): "
                          + ", ".join(f"{p} ({rho:.2f})" for rho, p in influence[name]))
-    lines += ["", "Worst completed runs (with the parameters that matter most; all of them in summary.json):", ""]
+    if completed:
+        lines += ["", "Worst completed runs (with the parameters that matter most; all of them in summary.json):", ""]
+    elif rows:
+        lines += [f"No run completed (ended ok): there are no error statistics, worst runs or figures; how each of "
+                  f"the {n} runs ended is below and in runs.csv."]
     top = [p for name in tracks for _, p in influence.get(name, [])]
     for r in worst:
         shown = ", ".join(f"{p} = {r['parameters'][p]:.4g}" for p in dict.fromkeys(top) if p in r["parameters"])
@@ -392,7 +498,9 @@ def write_summary(sc, controller: str, rows: list[dict], parameters: list[str], 
     if summary.get("runs_per_minute"):
         lines += ["", f"{summary['runs_per_minute']:.1f} runs per minute ({timing['new_runs']} runs in "
                       f"{timing['elapsed']:.0f} s, workers: {timing['workers']})."]
-    lines += ["", "Figures: " + ", ".join(f"`{p.name}`" for p in figures), ""]
+    if figures:
+        lines += ["", "Figures: " + ", ".join(f"`{p.name}`" for p in figures)]
+    lines += [""]
     with atomic_file(out_dir / "summary.md") as f:
         f.write("\n".join(lines))
     return summary

@@ -25,7 +25,7 @@ from plant_fmu.fmi2_ctypes import fmu_problem
 from ..config import catalog
 from ..config.scenario import load_scenario
 from ..engine.interrupt import INTERRUPT, Interrupt
-from ..engine.master import FMI_VERSIONS, NATIVE_PLATFORMS, ConfigError, Contract, type_of
+from ..engine.master import FMI_VERSIONS, NATIVE_PLATFORMS, ConfigError, Contract, interface_problem, type_of
 from ..engine.supervisor import Limits, sweep_stale
 from .run import run_scenario
 
@@ -43,11 +43,10 @@ def violations(fmu: Path | str, contract: Contract) -> list[str]:
         return [f"{fmu.name}: modelDescription.xml cannot be read: {str(exc).splitlines()[0] if str(exc) else exc}"]
     found = []
     version = FMI_VERSIONS.get(md.fmiVersion)
-    if version is None:
-        found.append(f"fmiVersion is {md.fmiVersion}, the master needs 2.0 or 3.0")
-    if md.coSimulation is None:
-        found.append("no CoSimulation interface (model exchange only?)")
-    elif version is not None:
+    problem = interface_problem(md)  # another FMI version, or no co-simulation interface
+    if problem:
+        found.append(f"it {problem}")
+    else:
         member = f"binaries/{NATIVE_PLATFORMS[version]}/{md.coSimulation.modelIdentifier}.so"
         with zipfile.ZipFile(fmu) as z:
             if member not in z.namelist():

@@ -4,7 +4,10 @@ Writes a JUnit XML report (one test case for the run, one per bound: tracking er
 an FMU's step time) that CI systems display; the exit code is 0 only when every case passes. A run whose
 process died (crashed, timed out, ran out of memory) is an `<error>` of the run's
 case, and the bounds it never reached are `<skipped>` with the reason; a run that
-ended early by itself (a Discard, an Error status) or an exceeded bound is a `<failure>`.
+ended early by itself (a Discard, an Error status) is a `<failure>` of the run's case and
+its bounds are `<skipped>` (values within a bound after an FMU failed are no pass, and no
+failure either); a run stopped by Ctrl-C, SIGTERM or SIGHUP is an `<error>` typed
+`interrupted` or `terminated` in every case it left unjudged; an exceeded bound is a `<failure>`.
 """
 
 from __future__ import annotations
@@ -41,11 +44,13 @@ def cases(metrics: dict, bounds: dict[str, float]) -> list[Case]:
     """The run must end ok; for each tracked signal NAME, max |NAME~| <= bound."""
     status = metrics["status"]
     message = "ok" if status == "ok" else f"{status}: {metrics.get('reason', '')}"
-    if status in DIED:
-        out = [Case("run completes", False, message, metrics.get("wall_time", 0.0), kind="error", category=status)]
-        return out + [Case(f"max |{name}~| <= {bound:g}", False, f"not judged: the run {status} "
-                           f"({metrics.get('reason', '')})", kind="skipped") for name, bound in bounds.items()]
-    out = [Case("run completes", status == "ok", message, metrics.get("wall_time", 0.0), category=status)]
+    if status != "ok":
+        stopped = status in STOPPED
+        out = [Case("run completes", False, message, metrics.get("wall_time", 0.0),
+                    kind="error" if status in DIED or stopped else "failure", category=status)]
+        return out + [Case(f"max |{name}~| <= {bound:g}", False, not_judged(metrics), kind="error" if stopped
+                           else "skipped", category=status if stopped else "") for name, bound in bounds.items()]
+    out = [Case("run completes", True, message, metrics.get("wall_time", 0.0), category=status)]
     for name, bound in bounds.items():
         lo, hi = metrics.get(f"{name}_err_min", math.nan), metrics.get(f"{name}_err_max", math.nan)
         worst = max(abs(lo), abs(hi)) if math.isfinite(lo) and math.isfinite(hi) else math.nan
@@ -53,6 +58,20 @@ def cases(metrics: dict, bounds: dict[str, float]) -> list[Case]:
         out.append(Case(f"max |{name}~| <= {bound:g}", ok,
                         f"max |{name}~| = {worst:.6g} ({name}~ in [{lo:.6g}, {hi:.6g}]), bound {bound:g}"))
     return out
+
+
+STOPPED = ("interrupted", "terminated")  # a run stopped from outside: what it left unjudged is an error
+
+
+def not_judged(metrics: dict) -> str:
+    """Why a bound was not judged: how the run ended, in words ('the run ended in error at t = 0.2 s: ...')."""
+    status, reason = metrics.get("status", ""), metrics.get("reason", "")
+    end = metrics.get("rows_kept_to", metrics.get("end_time"))
+    at = f" at t = {end:.6g} s" if isinstance(end, (int, float)) and math.isfinite(end) else ""
+    how = {"error": f"ended in error{at}", "discard": f"ended with a Discard{at}", "timeout": "timed out",
+           "out of memory": "ran out of memory", "crashed": "crashed", "interrupted": f"was interrupted{at}",
+           "terminated": f"was terminated{at}"}.get(status, status)
+    return f"not judged: the run {how} ({reason})"
 
 
 def step_cases(metrics: dict, bounds: dict[str, float], with_max: bool = False) -> list[Case]:

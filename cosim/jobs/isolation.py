@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
+import threading
 from dataclasses import dataclass
+from typing import Callable
 
 from ..engine.interrupt import Interrupt
+from ..engine.supervisor import PARENT_ENV
 
 
 @dataclass
@@ -24,38 +28,65 @@ class Child:
             return "timeout", f"no result after {self.timeout:g} s (hung or too slow)"
         if self.returncode < 0:
             return "crashed", f"the run's process died of signal {-self.returncode}"
-        lines = self.stderr.strip().splitlines()
-        return "error", lines[-1] if lines else f"exit code {self.returncode}"
+        lines = self.stderr.strip().splitlines()  # the child's one line, without its own "hfv-cosim: error: "
+        return "error", lines[-1].removeprefix("hfv-cosim: error: ") if lines else f"exit code {self.returncode}"
 
 
 def run_child(cmd: list[str], input: str | None = None, timeout: float | None = None,
-              env: dict[str, str] | None = None, interrupt: Interrupt | None = None) -> Child:
+              env: dict[str, str] | None = None, interrupt: Interrupt | None = None,
+              on_line: Callable[[str], None] | None = None) -> Child:
     """Run cmd to its end or to the time limit, capturing its output.
 
     The child has a session of its own, so a terminal's Ctrl-C reaches only this process;
     with `interrupt`, a Ctrl-C here is passed on to the child (a `hfv-cosim run` then stops
-    at its next communication point and writes its files), and a second one too.
+    at its next communication point and writes its files), and a second one too; SIGTERM and
+    SIGHUP are passed on as they came. The child ends with this process, however it ends
+    (PARENT_ENV). on_line: called with every line of the child's stderr as it comes.
     """
+    env = dict(os.environ if env is None else env, **{PARENT_ENV: str(os.getpid())})  # it dies with this process
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE if input is not None else subprocess.DEVNULL,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             start_new_session=True)
 
-    def forward() -> None:
+    def forward() -> None:  # the signal this process got (SIGTERM stops a hung child's run within its grace)
         if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
+            proc.send_signal(interrupt.signal or signal.SIGINT)
 
     if interrupt is not None:
         interrupt.on_request(forward)
         interrupt.on_abort(forward)
         if interrupt.requested:
             forward()
+    out: list[str] = []
+    err: list[str] = []
+
+    def read(stream, into: list[str], tell) -> None:
+        for line in stream:
+            into.append(line)
+            if tell is not None:
+                tell(line.rstrip("\n"))
+
+    readers = [threading.Thread(target=read, args=(proc.stdout, out, None), daemon=True),
+               threading.Thread(target=read, args=(proc.stderr, err, on_line), daemon=True)]
+    for r in readers:
+        r.start()
     try:
-        out, err = proc.communicate(input, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, err = proc.communicate()
-        return Child(None, out, err, timeout)
+        if input is not None:
+            try:
+                proc.stdin.write(input)
+                proc.stdin.close()
+            except BrokenPipeError:  # it died before reading: its exit code says why
+                pass
+        try:
+            proc.wait(timeout=timeout)
+            code = proc.returncode
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            code = None
+        for r in readers:
+            r.join()
     finally:
         if interrupt is not None:
             interrupt.forget(forward)
-    return Child(proc.returncode, out, err, timeout)
+    return Child(code, "".join(out), "".join(err), timeout)

@@ -21,7 +21,8 @@ from ..engine.master import ConfigError, Master
 from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, DIED
 from ..reporting.margin_figures import write_margin_figures
 from ..reporting.results import probe_outputs, write_json
-from .campaign import _client, run_task, system_task
+from ..reporting.statuses import ended
+from .campaign import _client, close_cluster, run_task, system_task
 from .gate import Case
 from .linear_margins import LQR_GAINS, SampledLoop, agreement, linear_margins
 
@@ -148,6 +149,18 @@ def _positive(name: str, value: float) -> None:
         raise ConfigError(f"{name} must be positive and finite, got {value}")
 
 
+MIN_TRIAL_SECONDS = 20.0  # the shortest trial whose second half shows the loop after the start's transient
+
+
+def trial_length_problem(span: float, source: str) -> str | None:
+    """Why trials of `span` simulated seconds cannot judge a loop (None: they can); source names the stop time."""
+    if span < MIN_TRIAL_SECONDS:
+        return (f"{source} gives margin trials of {span:g} s, shorter than the {MIN_TRIAL_SECONDS:g} s the "
+                f"stability criterion needs (it compares two windows of the trial's second half, after the "
+                f"start's transient: docs/margins.md)")
+    return None
+
+
 def _prepare(scenario, controller, channels, stop_time, step, scheme, criterion, timeout, max_memory_mb, build_dir,
              interrupt, overrides=None):
     """The scenario (with the overrides), its system checked, and the task every trial starts from."""
@@ -155,6 +168,10 @@ def _prepare(scenario, controller, channels, stop_time, step, scheme, criterion,
     changes = {k: v for k, v in (("step", step), ("scheme", scheme), ("stop_time", stop_time)) if v is not None}
     if changes:
         sc = replace(sc, **changes)
+    short = trial_length_problem(sc.stop_time - sc.start_time, f"the stop time {sc.stop_time:g} s"
+                                 if stop_time is not None else f"{sc.path}'s stop time")
+    if short:
+        raise ConfigError(short)
     system = to_system(sc, catalog.resolver(controller, build_dir), catalog.implied_parameters(controller),
                        overrides, "--set")
     interrupt.check("while building the FMUs")
@@ -208,13 +225,21 @@ def check_margins(scenario: str, controller: str, min_gain_db: float | None, min
     for (name, _, kind, value), row in zip(wanted, rows):
         unit = UNITS[kind]
         if nominal.get("status") in DIED:
-            out.append(Case(name, False, f"the nominal loop's trial {nominal['status']}: {nominal.get('reason', '')}",
+            out.append(Case(name, False, f"the nominal loop's trial {ended(nominal['status'])}: "
+                                         f"{nominal.get('reason', '')}",
                             kind="error", category=nominal["status"]))
+        elif nominal.get("status") != "ok":  # an FMU failed without any perturbation: no verdict on stability
+            out.append(Case(name, False, f"not judged: the nominal loop's trial ended in {nominal.get('status')} "
+                                         f"({nominal.get('reason', '')})", kind="error", category=nominal["status"]))
         elif not ok:
             out.append(Case(name, False, f"the nominal loop is not stable ({why})"))
         elif row.get("status") in DIED:
-            out.append(Case(name, False, f"the trial at {value:g} {unit} {row['status']}: {row.get('reason', '')}",
+            out.append(Case(name, False, f"the trial at {value:g} {unit} {ended(row['status'])}: "
+                                         f"{row.get('reason', '')}",
                             kind="error", category=row["status"]))
+        elif row.get("status") != "ok":  # counted unstable (the criterion): say what happened, not only that
+            out.append(Case(name, False, f"not stable at {value:g} {unit}: the trial ended in {row.get('status')} "
+                                         f"at t = {row.get('end_time', math.nan):.6g} s ({row.get('reason', '')})"))
         else:
             stable, why_not = criterion.judge(row, nominal.get("envelopes"))
             out.append(Case(name, stable, f"stable at {value:g} {unit}" if stable
@@ -275,7 +300,7 @@ def find_margins(scenario: str = "small-step", controller: str = "lqr", channels
             ok, why = criterion.judge(nominal)
             if nominal.get("status") in DIED:  # a finding about an FMU: written down, no search
                 summary = {"controller": controller, "scenario": sc.name, "nominal": nominal,
-                           "faults": [f"the nominal trial {nominal['status']}: {nominal.get('reason', '')}"]}
+                           "faults": [f"the nominal trial {ended(nominal['status'])}: {nominal.get('reason', '')}"]}
                 write_json(out_dir / "margins.json", summary)
                 (out_dir / "margins.md").write_text(f"# Margins of {controller} on {sc.name}\n\nNone: "
                                                     f"{summary['faults'][0]}\n")
@@ -294,7 +319,7 @@ def find_margins(scenario: str = "small-step", controller: str = "lqr", channels
                     stable, why = criterion.judge(row, nominal.get("envelopes"))
                     died = row.get("status") in DIED
                     if died:
-                        why = f"{row['status']}: {row.get('reason', '')}"
+                        why = f"{ended(row['status'])}: {row.get('reason', '')}"
                     s.trials.append({"value": value, "stable": stable, "why": why, "status": row.get("status"),
                                      "envelopes": row.get("envelopes"), "wall_time": row.get("wall_time")})
                     s.feed(value, stable, why, died)
@@ -373,9 +398,7 @@ class _Trials:
         return rows
 
     def close(self) -> None:
-        self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
+        close_cluster(self.client, self.cluster, self.interrupt)
 
     def __exit__(self, *exc) -> None:
         self.close()

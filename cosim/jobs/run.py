@@ -7,10 +7,11 @@ import math
 import platform
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Callable
 
 from ..config import catalog
 from ..config.scenario import Scenario, load_scenario, to_system
-from ..engine.interrupt import INTERRUPT, Interrupt, Interrupted
+from ..engine.interrupt import INTERRUPT, Interrupt, Interrupted, signal_label
 from ..engine.master import SCHEMES, ConfigError, Master, RunResult
 from ..engine.recording import SeriesKeeper
 from ..engine.supervisor import Ending, Limits, Supervised
@@ -89,7 +90,8 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                  overrides: dict[str, dict] | None = None, also_writes: list[Path] = (),
                  interrupt: Interrupt = INTERRUPT, overrides_source: str = "overrides",
                  plant: str | None = None, limits: Limits | None = Limits(), prepared=None,
-                 realtime: float | None = None, step_times: bool = False) -> RunOutput:
+                 realtime: float | None = None, step_times: bool = False,
+                 on_stall: Callable[[str], None] | None = None) -> RunOutput:
     """Run a scenario and write result.csv (as the run goes), metrics.json and the figures into out_dir.
 
     Every FMU's calls are timed at every communication point (metrics.json's step_timing,
@@ -102,6 +104,8 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     if it dies, the run's status says how (crashed, timeout, out of memory) and where, and the
     files hold what it had written. limits=None: the FMUs run in this process (a benchmark's way).
     prepared: the (scenario, master) of an earlier `prepare` with the same arguments.
+    on_stall: told in one line when no communication point has completed for a while (supervised runs).
+    SIGTERM or SIGHUP (`interrupt.terminated`) stops the run as Ctrl-C does, with status `terminated`.
     """
     sc, master = prepared or prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every,
                                      overrides, overrides_source, interrupt, plant)
@@ -122,11 +126,12 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     csv = CsvStream(csv_path)
     # µs to the ns; the communication points to the digits they have (t0 + k step carries float noise)
     times_csv = CsvStream(out_dir / STEP_TIMES, value_format="%.3f", time_format="%.10g") if step_times else None
-    for stale in (csv.part, csv_path, out_dir / STEP_TIMES, out_dir / f"{STEP_TIMES}.part", out_dir / TIMING_FIGURE):
+    for stale in (csv.part, csv_path, out_dir / STEP_TIMES, out_dir / f"{STEP_TIMES}.part", out_dir / TIMING_FIGURE,
+                  *(out_dir / f["file"] for f in sc.system.figures)):
         stale.unlink(missing_ok=True)  # an earlier run's rows and timing must not pass for this one's
     stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
     sup = Supervised(limits, interrupt, progress=_time_progress(progress, sc.stop_time),
-                     columns=len(master.record)) if limits else None
+                     columns=len(master.record), on_stall=on_stall) if limits else None
 
     def abort() -> None:  # a second Ctrl-C: every row recorded becomes result.csv; nothing is left in $TMPDIR
         where = ""
@@ -141,9 +146,10 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
             if stream_.part.exists():
                 stream_.part.replace(stream_.path)
         if not metrics_written:
-            write_json(metrics_path, {"status": "interrupted", "reason": f"aborted by a second Ctrl-C{where}; "
-                                                                         "result.csv holds the rows written until "
-                                                                         "then", **about})
+            status, what = ("terminated", f"a second {signal_label(interrupt.signal)}") if interrupt.terminated \
+                else ("interrupted", "a second Ctrl-C")
+            write_json(metrics_path, {"status": status, "reason": f"aborted by {what}{where}; result.csv holds the "
+                                                                  "rows written until then", **about})
         master.remove_unpacked()
 
     metrics_written = False
@@ -161,7 +167,8 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
         if times_csv is not None and times_csv.part.exists():
             files.append(times_csv.finish())
     except BaseException as exc:  # nothing was simulated (a refused FMU, Ctrl-C before the first step)
-        status = "interrupted" if isinstance(exc, (Interrupted, KeyboardInterrupt)) else "error"
+        status = (("terminated" if interrupt.terminated else "interrupted")
+                  if isinstance(exc, (Interrupted, KeyboardInterrupt)) else "error")
         write_json(metrics_path, {"status": status, "reason": str(exc).strip().split("\n")[0], **about})
         interrupt.forget(abort)
         raise
@@ -171,11 +178,18 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
             times_csv.close()
         if sup is not None:
             sup.close()
+    if interrupt.terminated and result.status == "interrupted":  # stopped at a communication point by a signal
+        result.status = "terminated"
+        result.reason = f"stopped by {signal_label(interrupt.signal)} at t = {result.end_time:.6g} s"
+        metrics.update(status=result.status, reason=result.reason)
     metrics.update(about, log=result.log[-50:])
     files.append(write_json(metrics_path, metrics))
     metrics_written = True
     interrupt.forget(abort)
-    # The figures of an interrupted run are drawn too; a Ctrl-C while they are drawn skips the rest.
+    # The figures of an interrupted run are drawn too; a Ctrl-C while they are drawn skips the rest. A run
+    # stopped by SIGTERM or SIGHUP has none: the command has about 2 s before a CI runner kills it outright.
+    if interrupt.terminated:
+        return RunOutput(result, metrics, files, interrupted=True)
     pressed = interrupt.presses
     files += write_figures(result, fig_defs, out_dir, title=f"{sc.name}, {sc.controller}, {sc.scheme}, "
                                                             f"step {sc.step:g} s",

@@ -175,6 +175,7 @@ def timing(result: RunResult) -> dict:
         "loop_time": result.loop_time,
         "us_per_step": 1e6 * result.loop_time / result.steps if result.steps else math.nan,
         **measured,
+        **({"fault": result.fault} if result.fault else {}),
     }
 
 

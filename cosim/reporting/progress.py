@@ -31,6 +31,14 @@ class ProgressBar:
                           f"{elapsed:5.1f} s elapsed, {eta:5.1f} s left {note} ")
         self.stream.flush()
 
+    def say(self, line: str) -> None:
+        """Print one line of its own (a stall report) under the bar, which the next update redraws."""
+        if self.enabled:
+            self.stream.write("\r\033[K")
+        self.stream.write(f"hfv-cosim: {self.label}: {line}\n")
+        self.stream.flush()
+        self._last = 0.0
+
     def close(self) -> None:
         if self.enabled:
             self.stream.write("\n")

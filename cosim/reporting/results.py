@@ -159,6 +159,11 @@ def probe_outputs(paths: list[Path]) -> None:
         path = Path(path)
         if path.is_dir():
             raise ConfigError(f"{path}: is a directory, cannot write the output file there")
+        below = next((p for p in (path.parent, *path.parent.parents) if p.exists()), None)
+        if below is not None and not below.is_dir():  # mkdir would say only 'File exists' or 'Not a directory'
+            raise ConfigError(f"{path.parent}: is a file, not a directory" if below == path.parent else
+                              f"{path.parent}: cannot create the output directory ({below} is a file, not a "
+                              "directory)")
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:

@@ -10,6 +10,7 @@ MODE, from FAULT_TIME on (0.5 s for the first four, 0.2 s for the others):
 - "spin" loops forever inside `do_step`;
 - "leak" allocates 8 MB more at every step and keeps it;
 - "nan" outputs NaN commands;
+- "raise" raises a RuntimeError in `do_step` (an ordinary bug in a Python controller);
 - "stall" sleeps 5 ms in one step, the one from FAULT_TIME (a frame that blows its budget once);
 - "slow" computes for 3 ms (of CPU time) in every step (a frame that never fits a 2 ms period).
 The builder gives each mode its own module and class name, since two Python FMUs with one module
@@ -74,6 +75,8 @@ class MisbehavingController(Fmi2Slave):
                     pass
             if MODE == "leak":
                 self.hoard.append(bytearray(b"x" * (8 << 20)))
+            if MODE == "raise":
+                raise RuntimeError(f"deliberate failure at t={current_time:.4f}")
             if MODE == "nan":
                 self.Phi = self.delta_e = float("nan")
         return True
