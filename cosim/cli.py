@@ -303,7 +303,8 @@ def _ended(out) -> int:
               f"{out.result.reason}".splitlines()[0], file=sys.stderr)
         return EXIT_ENDED_EARLY
     if out.interrupted:
-        print("hfv-cosim: interrupted after the run had completed; some figures may be missing", file=sys.stderr)
+        print(f"hfv-cosim: {INTERRUPT.stopped()} after the run had completed; some figures may be missing",
+              file=sys.stderr)
         return EXIT_ENDED_EARLY
     return EXIT_OK
 
@@ -837,6 +838,19 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     die_with_parent_from_env()  # a run of compare's ends with compare, however compare ends
     INTERRUPT.install(outside=True)
+    code = _command(args)
+    if INTERRUPT.terminated:  # everything is written: end now, not after the exit handlers close a Dask cluster
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)  # (the command's process loads no FMU binary: its FMUs ran in supervised children)
+    return code
+
+
+def _command(args: argparse.Namespace) -> int:
+    """Run the parsed command; its exit code, every error turned into one line (README's contract)."""
     try:
         code = args.func(args)
         if INTERRUPT.requested and code == EXIT_OK:  # a command that had no earlier point to stop at
@@ -865,10 +879,6 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BUG
     finally:
         INTERRUPT.uninstall()
-        if INTERRUPT.terminated:  # everything is written: end now, not after the exit handlers close a Dask cluster
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(INTERRUPT.exit_code(EXIT_ENDED_EARLY))
 
 
 if __name__ == "__main__":

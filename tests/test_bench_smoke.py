@@ -11,7 +11,7 @@ def test_benchmark_measures_every_contender_on_the_lqr_system(build_dir):
     figures, failures = measure("nominal", controller="lqr", seconds=0.2, repeat=1, build_dir=build_dir,
                                 run_seconds=0.2)
     assert failures == {}
-    assert len(figures) == 13 and all(math.isfinite(v) and v > 0 for v in figures.values())
+    assert len(figures) == 14 and all(math.isfinite(v) and v > 0 for v in figures.values())
 
 
 def test_a_contender_that_cannot_run_the_system_is_reported(build_dir):

@@ -122,3 +122,40 @@ def test_a_margin_gate_after_an_error_runs_no_trial_and_says_the_run_ended_in_er
             message = case.find("skipped").get("message")
             assert message.startswith("not run: the run ended in error") and "unstable" not in message, message
             assert RAISED in message
+
+
+def test_the_wrapping_keeps_a_callbacks_signature_and_is_undone_on_request(tmp_path):
+    from cosim.engine import python_faults
+
+    (tmp_path / "slavemodule.txt").write_text("hfv_test_wrapped_slave")
+    module = type(sys)("hfv_test_wrapped_slave")
+
+    class Slave:
+        instance_name = "wrapped"
+
+        def do_step(self, current_time, step_size):
+            if current_time > 1:
+                raise ValueError(f"bad step at {current_time}")
+            return True
+
+        @staticmethod
+        def terminate():
+            return "static"
+
+    module.Slave = Slave
+    sys.modules[module.__name__] = module
+    try:
+        plain = Slave.do_step
+        assert python_faults.watch(str(tmp_path), "Slave")
+        assert Slave.do_step is not plain and Slave.terminate() == "static"  # a staticmethod is left alone
+        s = Slave()
+        assert s.do_step(0.0, 0.1) and s.do_step(current_time=0.5, step_size=0.1)  # keywords work as before
+        with pytest.raises(ValueError):
+            s.do_step(2.0, 0.1)
+        assert python_faults.take("wrapped").startswith("ValueError: bad step at 2.0 (")
+        python_faults.set_active(False)
+        assert Slave.do_step is plain
+    finally:
+        python_faults.set_active(True)
+        python_faults.forget("wrapped")
+        del sys.modules[module.__name__]

@@ -46,7 +46,9 @@ def test_sigkill_of_a_command_leaves_no_process_of_its_tree_after_5_s(test_fmu, 
     assert report["left"] == [], report
 
 
-def test_a_campaign_on_local_workers_leaves_nothing_in_the_temporary_directory_but_the_fmu_cache(scratch, tmp_path):
+def test_a_campaign_on_local_workers_leaves_nothing_in_the_temporary_directory(scratch, tmp_path):
+    """The local workers' scratch space, their runs' supervision folders and FMU cache are in the command's own
+    folder, which goes with the cluster."""
     cwd, env = scratch
     tmp = tmp_path / "tmp"
     tmp.mkdir()
@@ -54,4 +56,4 @@ def test_a_campaign_on_local_workers_leaves_nothing_in_the_temporary_directory_b
                            "--stop-time", "1", "--workers", "1", "--out", "camp"], cwd=cwd, env=dict(env, TMPDIR=str(tmp)),
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in tmp.iterdir()) == ["hfv-cosim-fmus"]  # no dask-scratch-space, no run folder
+    assert list(tmp.iterdir()) == []  # no dask-scratch-space, no run folder

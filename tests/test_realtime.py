@@ -18,6 +18,11 @@ from cosim.cli import main
 
 from .test_cli_interrupts import finish, lines, start, status, wait_for
 
+# A paced frame's own CPU time is judged here: with the other tests' processes on the same two cores it is not
+# the frame's alone (seen: one frame of 1000 over its 2 ms, on old and new code alike, with two busy processes
+# beside it). These tests run after the others, on their own (README's test command).
+pytestmark = pytest.mark.alone
+
 
 def realtime(out_dir) -> dict:
     return json.loads((out_dir / "metrics.json").read_text())["realtime"]

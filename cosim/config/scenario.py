@@ -254,7 +254,10 @@ def load_scenario(name_or_file: str) -> Scenario:
     r = _Reader(_load_toml(path, "a scenario file"), path)
     description = r.get("description", str, "")
     system_ref = r.get("system", str)
-    system = load_system((path.parent / system_ref) if not Path(system_ref).is_absolute() else Path(system_ref))
+    system_path = (path.parent / system_ref) if not Path(system_ref).is_absolute() else Path(system_ref)
+    if not system_ref.strip() or system_path.is_dir():
+        raise ConfigError(f"{path}: system = {system_ref!r}: {system_path} is a directory, not a system file")
+    system = load_system(system_path)
     controller = r.get("controller", str, "")
     start = r.get("start_time", float, 0.0)
     stop = r.get("stop_time", float, check=lambda v: v > start, expect=f"a number greater than start_time {start}")

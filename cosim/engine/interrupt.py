@@ -28,6 +28,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from typing import Callable
 
 
@@ -54,6 +55,9 @@ class Interrupt:
         self.requested = False
         self.presses = 0
         self.signal: int | None = None  # the first of STOP_SIGNALS that arrived
+        self.abort_cause = ""  # why the command aborts: 'by a second Ctrl-C', '1.6 s after SIGTERM, not done'
+        self._term = threading.Event()  # set by a SIGTERM or SIGHUP (or uninstall): the deadline's watch wakes
+        self._watch: threading.Thread | None = None
         self._on_request: list[Callable[[], None]] = []
         self._on_abort: list[Callable[[], None]] = []
         self._on_signal: list[Callable[[int], None]] = []
@@ -76,12 +80,22 @@ class Interrupt:
         if threading.current_thread() is threading.main_thread():
             for sig in STOP_SIGNALS if outside else (signal.SIGINT,):
                 self._previous[sig] = signal.signal(sig, self._handle)
+            if outside:
+                self._term = threading.Event()
+                self._watch = threading.Thread(target=self._deadline, args=(self._term,), daemon=True,
+                                               name="hfv-cosim-term-deadline")
+                self._watch.start()
         return self
 
     def uninstall(self) -> None:
         for sig, previous in self._previous.items():
             signal.signal(sig, previous)
         self._previous = {}
+        if self._watch is not None:  # the command is over: its deadline's watch ends (unless it is counting)
+            self._term.set()
+            if not self.terminated:
+                self._watch.join()
+            self._watch = None
 
     def on_signal(self, fn: Callable[[int], None]) -> Callable[[int], None]:
         """fn(signal number) runs at every signal that arrives, before the request and abort callbacks."""
@@ -126,25 +140,30 @@ class Interrupt:
                 sys.stderr.write("\nhfv-cosim: Ctrl-C: stopping at the next communication point "
                                  "(press it again to abort at once)\n")
                 sys.stderr.flush()
-            else:
-                deadline = threading.Timer(TERM_DEADLINE_SECONDS, self._abort,
-                                           (f"{signal_label(signum)}: not done within {TERM_DEADLINE_SECONDS:g} s; "
-                                            "aborted, partial files are kept",))
-                deadline.daemon = True
-                deadline.start()
+            else:  # the deadline's watch (started at install: a handler must not start a thread) counts from now
+                self._term.set()
             for fn in list(self._on_request):
                 fn()
             return
-        self._abort(f"aborted by a second {signal_label(signum)}; partial files are kept")
+        self._abort(f"by a second {signal_label(signum)}")
 
-    def _abort(self, line: str) -> None:
+    def _deadline(self, woken: threading.Event) -> None:
+        """The watch of a command that takes SIGTERM and SIGHUP: TERM_DEADLINE_SECONDS after one, abort."""
+        woken.wait()
+        if not self.terminated:  # uninstalled: the command ended without one
+            return
+        time.sleep(TERM_DEADLINE_SECONDS)
+        self._abort(f"{TERM_DEADLINE_SECONDS:g} s after {signal_label(self.signal)}, not done")
+
+    def _abort(self, cause: str) -> None:
         """Run the abort callbacks (which leave readable files), say so in one line and end the process now."""
+        self.abort_cause = cause
         for fn in list(self._on_abort):
             try:
                 fn()
             except Exception:  # an abort leaves what it can
                 pass
-        sys.stderr.write(f"hfv-cosim: {line}\n")
+        sys.stderr.write(f"hfv-cosim: aborted {cause}; partial files are kept\n")
         sys.stderr.flush()
         os._exit(self.exit_code(1))
 

@@ -51,6 +51,7 @@ from .timing import CHUNK, SeriesSink, StepTimes
 
 FIRST_CHUNK = 64  # steps of the first chunk, before the cost of a step is known
 CHUNK_SECONDS = 0.25  # about how long a chunk lasts (at most CHUNK steps): flush, progress and fold come between
+CHECK_SECONDS = 0.1  # how often, between chunks, the values produced are looked at for NaN and infinities
 
 SCHEMES = ("gauss-seidel", "jacobi")
 
@@ -387,6 +388,7 @@ class Master:
         self.calls = self._declare_calls()
         self.fault: dict | None = None  # the last run's Discard or Error (RunResult.fault)
         self.check_finite = True  # look for values that are not finite between chunks (a benchmark turns it off)
+        self.check_seconds = 0.0  # what those looks cost in the last run
 
     def _declare_calls(self) -> list[tuple[str, str]]:
         """The (FMU, FMI call) pairs the beacon's codes stand for; gives each FMU its codes."""
@@ -551,7 +553,7 @@ class Master:
     def _run(self, stop_time, step, scheme, start_time, record_every, progress, sinks, keep_rows, intr, n_steps,
              last_step, beacon: Beacon, timing: bool, realtime: float | None, step_times) -> RunResult:
         wall0 = time.perf_counter()
-        self.fault, self._h = None, step
+        self.fault, self._h, self.check_seconds = None, step, 0.0
         keeper = SeriesKeeper(keep_rows)
         sinks = [keeper, *sinks]
         with self.session(start_time, stop_time, intr, beacon) as plan:
@@ -578,6 +580,7 @@ class Master:
             base, scale = time.perf_counter_ns(), (realtime or 0.0) * 1e9
             try:
                 k, half, size = 0, 0, FIRST_CHUNK
+                check_at = time.perf_counter() + CHECK_SECONDS
                 while k < n_steps:  # the flush, progress and timing's fold come between chunks
                     k_end = min(n_steps, k + size)
                     chunk0 = time.perf_counter()
@@ -587,7 +590,9 @@ class Master:
                         measured.later(done - k, k, start_time, step, half)
                     elif measured is not None:
                         measured.fold(done - k, k, start_time, step, half)
-                    if not failure and self.check_finite:  # every chunk: what its steps produced is finite
+                    if not failure and self.check_finite and time.perf_counter() >= check_at:
+                        # a tenth of a second of steps at a time (rows are looked at before they leave the block)
+                        check_at = time.perf_counter() + CHECK_SECONDS
                         failure = self._check_finite(block, start_time + done * step)
                     if failure:
                         status, reason = failure
@@ -607,6 +612,10 @@ class Master:
                     k = k_end
                     if progress:
                         progress(start_time + done * step, stop_time)
+                if status == "ok" and self.check_finite:  # the row recorded at the stop time, after the last chunk
+                    failure = self._check_finite(block, stop_time)
+                    if failure:
+                        status, reason = failure
                 if pacer is not None and status == "ok":  # the last frame lasts its period, as the others
                     pacer.pace(base + int((stop_time - start_time) * scale))
             except KeyboardInterrupt:
@@ -699,12 +708,17 @@ class Master:
             return a.ctypes.data
 
         stages = []
+        # Every FMU's input values in one array (each stage's a slice of it): one sum between chunks checks them all.
+        self._inputs = np.zeros(len(self.connections))
+        keep.append(self._inputs)
+        at = 0
         for f in fmus:
             inputs = [c for c in self.connections if c[2] == f.name]
             inputs.sort(key=lambda c: c[0])  # group by source: one getReal per source FMU
             in_vrs = buf([f.vars[c[3]].valueReference for c in inputs], np.uint32)
-            in_values = buf(np.zeros(len(inputs)), np.float64)
-            values = keep[-1]
+            values = self._inputs[at:at + len(inputs)]
+            in_values = self._inputs.ctypes.data + 8 * at
+            at += len(inputs)
             exchanges = []
             i = 0
             while i < len(inputs):
@@ -865,8 +879,18 @@ class Master:
 
     def _check_finite(self, block: "_Block", t: float) -> tuple[str, str] | None:
         """Between chunks of steps: a recorded value or an input value that is not finite ends the run as the
-        producing FMU's error; so does a get call of a record that an FMU refused. None if all is well."""
+        producing FMU's error; so does a get call of a record that an FMU refused. None if all is well. Its
+        time, with the block's looks at its rows, adds up in `check_seconds` (what the bench reports)."""
+        t0 = time.perf_counter()
+        try:
+            return self._find_non_finite(block, t)
+        finally:
+            self.check_seconds += time.perf_counter() - t0
+
+    def _find_non_finite(self, block: "_Block", t: float) -> tuple[str, str] | None:
         block.check()
+        self.check_seconds += block.check_seconds
+        block.check_seconds = 0.0
         if block.refused is not None:
             probe, when = block.refused
             f = self._probes[probe].fmu
@@ -878,9 +902,11 @@ class Master:
             if source:  # a recorded input: its producer is to blame
                 return self._non_finite(*source, value, when, f"{fmu}.{var}")
             return self._non_finite(fmu, var, value, when)
-        for i, st in enumerate(self._stages):
-            if st.n_in and not np.isfinite(st.values).all():
-                return self._blame_inputs(st, i, t - self._h)
+        total = float(self._inputs.sum())
+        if total - total != 0:  # NaN or an infinity among them (or a sum that overflowed: looked at one by one)
+            for i, st in enumerate(self._stages):
+                if st.n_in and not np.isfinite(st.values).all():
+                    return self._blame_inputs(st, i, t - self._h)
         return None
 
 
@@ -979,6 +1005,7 @@ class _Block:
         self.checked = 0  # rows at the start already looked at by check()
         self.bad: tuple[float, int, float] | None = None  # the first value not finite: (time, column, value)
         self.refused: tuple[int, float] | None = None  # the first get call of a record refused: (probe, time)
+        self.check_seconds = 0.0  # the time check() took since the master last collected it
 
     def refuse(self, probe: int, col: int, n: int, row: int, t: float) -> None:
         """A probe's get call failed at time t: its columns of the row are NaN, and the first refusal is kept."""
@@ -990,13 +1017,17 @@ class _Block:
         """Look for a value that is not finite in the rows recorded since the last look (before rows leave the
         block, and between chunks of steps); the first one found is kept in `bad`."""
         if self.row > self.checked:
+            t0 = time.perf_counter()
             if self.bad is None:
                 rows = self.values[self.checked:self.row]
-                finite = np.isfinite(rows)
-                if not finite.all():
-                    r, c = np.argwhere(~finite)[0]
-                    self.bad = (float(self.times[self.checked + r]), int(c), float(rows[r, c]))
+                total = float(rows.sum())
+                if total - total != 0:  # NaN or an infinity (or a sum that overflowed): where, if anywhere
+                    finite = np.isfinite(rows)
+                    if not finite.all():
+                        r, c = np.argwhere(~finite)[0]
+                        self.bad = (float(self.times[self.checked + r]), int(c), float(rows[r, c]))
             self.checked = self.row
+            self.check_seconds += time.perf_counter() - t0
 
     def flush(self) -> None:
         """Hand every row not yet handed on to the sinks; the block starts empty."""

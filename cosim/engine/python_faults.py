@@ -6,12 +6,14 @@ own. In a process that hosts the FMU, the master wraps the slave class's callbac
 an exception also leaves its explanation here before it goes on to pythonfmu:
 `RuntimeError: deliberate failure at t=0.2005 (pid.py:47 in do_step)`.
 
-The wrapper is one more Python call per callback (about 0.05 µs on a 5 µs pythonfmu call, measured
-in `hfv-cosim bench`) and changes nothing else: the exception is raised on as it was.
+The wrapper is one more Python call per callback, with the callback's own parameters (`hfv-cosim
+bench` measures it: `call_overhead_ns`), and changes nothing else: the exception is raised on as it was.
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 import sys
 import traceback
 from pathlib import Path
@@ -20,13 +22,13 @@ from typing import Callable
 CALLBACKS = ("do_step", "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "terminate")
 _WRAPPED = "__hfv_cosim_explained__"
 _faults: dict[str, str] = {}  # instance name (unique in a master) -> the explanation
-_wrapped: list[tuple[type, str, Callable]] = []  # (class, callback, the original), to unwrap
+_wrapped: list[tuple[type, str, Callable | None]] = []  # (class, callback, its own original or None), to unwrap
 _active = True
 
 
 def is_python_fmu(generation_tool: str | None) -> bool:
     """Whether a model description's generationTool is pythonfmu's."""
-    return bool(generation_tool) and generation_tool.startswith("PythonFMU")
+    return bool(generation_tool) and "PythonFMU" in generation_tool  # ours say 'hfv-cosim 0.2.0 (PythonFMU 0.7.0)'
 
 
 def explain(exc: BaseException) -> str:
@@ -51,12 +53,31 @@ def watch(resources: str, model_name: str) -> bool:
     if not isinstance(cls, type) or not _active:
         return False
     for name in CALLBACKS:
-        method = getattr(cls, name, None)
-        if method is None or getattr(method, _WRAPPED, False):
+        method = inspect.getattr_static(cls, name, None)
+        if not inspect.isfunction(method) or getattr(method, _WRAPPED, False):  # a plain method, once
             continue
-        _wrapped.append((cls, name, method))
+        _wrapped.append((cls, name, method if name in cls.__dict__ else None))
         setattr(cls, name, _explaining(method))
     return True
+
+
+def call_overhead_ns(calls: int = 200_000) -> float:
+    """What the wrapping adds to one callback, in ns: a trivial do_step called wrapped and unwrapped (best of 5)."""
+    import time
+
+    class Slave:
+        def do_step(self, t, dt):
+            return True
+
+    plain, wrapped = Slave.do_step, _explaining(Slave.do_step)
+    s = Slave()
+    best = {}
+    for fn in (plain, wrapped) * 5:
+        t0 = time.perf_counter_ns()
+        for _ in range(calls):
+            fn(s, 0.0, 0.001)
+        best[fn] = min(best.get(fn, float("inf")), (time.perf_counter_ns() - t0) / calls)
+    return best[wrapped] - best[plain]
 
 
 def set_active(active: bool) -> None:
@@ -67,20 +88,34 @@ def set_active(active: bool) -> None:
     if not active:
         while _wrapped:
             cls, name, method = _wrapped.pop()
-            setattr(cls, name, method)
+            if method is None:  # it was inherited
+                delattr(cls, name)
+            else:
+                setattr(cls, name, method)
 
 
 def _explaining(method: Callable) -> Callable:
-    def call(self, *args):
-        try:
-            return method(self, *args)
-        except BaseException as exc:
-            _faults[getattr(self, "instance_name", "")] = explain(exc)
-            raise
-
+    """`method` wrapped so that an exception leaves its explanation; with the method's own parameters where they
+    are plain ones (a call with *args and **kwargs costs several times as much), else with *args, **kwargs."""
+    params = list(inspect.signature(method).parameters.values())
+    plain = params and all(p.kind is p.POSITIONAL_OR_KEYWORD and p.default is p.empty for p in params)
+    names = ", ".join(p.name for p in params) if plain else "self, *args, **kwargs"
+    self_name = params[0].name if plain else "self"
+    source = (f"def call({names}):\n"
+              f"    try:\n"
+              f"        return method({names})\n"
+              f"    except BaseException as exc:\n"
+              f"        record({self_name}, exc)\n"
+              f"        raise\n")
+    env = {"method": method, "record": _record}
+    exec(source, env)  # noqa: S102 (the method's own parameter names, identifiers)
+    call = functools.wraps(method)(env["call"])
     setattr(call, _WRAPPED, True)
-    call.__name__, call.__doc__ = method.__name__, method.__doc__
     return call
+
+
+def _record(slave, exc: BaseException) -> None:
+    _faults[getattr(slave, "instance_name", "")] = explain(exc)
 
 
 def take(instance_name: str) -> str | None:

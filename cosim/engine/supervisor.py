@@ -53,14 +53,14 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .beacon import BEACON_FILE, DELIVERED, STEPPING, Beacon, Reading
-from .interrupt import Interrupt
+from .interrupt import STOP_SIGNALS, Interrupt
 
 DIED = ("crashed", "timeout", "out of memory", "terminated")  # the statuses of a process that did not end by itself
 DEFAULT_MAX_MEMORY_MB = 4096.0  # resident memory a simulation process may use unless told otherwise
 MIN_MEMORY_MB = 64.0  # the least limit accepted: the simulation process alone (about 40 MB) would pass less
 POLL_SECONDS = 0.01  # how often the parent looks at the child's exit, memory and clock
 GRACE_SECONDS = 2.0  # after its time is up, how long a child has to stop at its next communication point
-TERM_GRACE_SECONDS = 1.0  # after SIGTERM or SIGHUP: the command must have written everything within 2 s
+TERM_GRACE_SECONDS = 0.6  # after SIGTERM or SIGHUP: the command must have written everything within 2 s
 # How long no communication point may complete before the run says so (HFV_COSIM_STALL_SECONDS: for tests).
 STALL_SECONDS = float(os.environ.get("HFV_COSIM_STALL_SECONDS", "30"))
 OUTSIDE_SIGNALS = (signal.SIGTERM, signal.SIGHUP)  # a child that dies of one of these was stopped from outside
@@ -235,9 +235,9 @@ class Supervised:
         parent = os.getpid()
         sys.stdout.flush()
         sys.stderr.flush()
-        # SIGINT waits while the child is made: a Ctrl-C then reaches the parent's flag or the child's new one,
-        # never the handler the child inherits and replaces.
-        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        # SIGINT, SIGTERM and SIGHUP wait while the child is made: a signal then reaches the parent's handler or
+        # the child's own, never the parent's handler in the child.
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         # The objects alive now go to a permanent generation, so that the child's garbage collector never
         # writes to them: every page it touched would be copied (copy-on-write), 0.1 s in a big process.
         gc.freeze()
@@ -261,7 +261,7 @@ class Supervised:
                 pass  # the child did it first, or is gone already
         finally:
             gc.unfreeze()  # in this process; the child keeps them frozen
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
         self._watch_interrupt()
         return self
 
@@ -269,7 +269,7 @@ class Supervised:
         intr = Interrupt(quiet=True).install()
         if self.interrupt is not None and self.interrupt.requested:  # a Ctrl-C before the fork (forwarded too:
             intr.requested = True  # this flag takes any number of them)
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
         try:
             payload: tuple = ("value", work(self.beacon, intr))
         except BaseException as exc:
@@ -412,7 +412,7 @@ class Supervised:
                     name = signal_name(self.interrupt.signal)
                     stopping = Ending("terminated", f"stopped by {name} to hfv-cosim; {self.what} did not reach its "
                                       f"next communication point within {TERM_GRACE_SECONDS:g} s", self.beacon.read())
-                    stopping.python_frame = innermost_frame(self._dump(wait=0.2))
+                    stopping.python_frame = innermost_frame(self._dump(wait=0.15))
                     self.kill()
                     grace_end = math.inf
                 elif now > grace_end:

@@ -206,6 +206,13 @@ def main(args) -> int:
           f"{timed - untimed:+.2f} µs per step: {100 * (timed - untimed) / (1e6 * sc.step):+.2f} % of the "
           f"{1e3 * sc.step:g} ms frame")
     checked = figures["(b) ... no step timing, no fault checks"]
-    print(f"  the fault checks (values not finite, between chunks; Python FMUs' exceptions explained) cost "
-          f"{untimed - checked:+.2f} µs per step")
+    _, master = prepare(args.scenario, controller=args.controller, build_dir=args.build_dir, reference="native")
+    r = master.run(args.seconds, sc.step, record_every=10, interrupt=INTERRUPT)
+    finite = 1e6 * master.check_seconds / max(1, r.steps)
+    python = sum(f.python for f in master.fmus.values())
+    wrap = python_faults.call_overhead_ns() / 1000
+    print(f"  the fault checks cost {untimed - checked:+.2f} µs per step in the rows above (their noise); measured "
+          f"directly: the looks for values not finite {finite:.4f} µs per step ({1e3 * master.check_seconds:.2f} ms "
+          f"over {r.steps} steps), the wrapping of {python} Python FMU's callbacks {python * wrap:.3f} µs per step "
+          f"({1000 * wrap:.0f} ns a call)")
     return 0

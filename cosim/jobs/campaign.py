@@ -200,15 +200,18 @@ def _client(workers: int, scheduler: str | None, security: Security | None = Non
     scratch = tempfile.mkdtemp(prefix=f"{FOLDER_PREFIX}{os.getpid()}-dask-")
     # The resource tracker of the workers' semaphores outlives a command that aborts and would warn of them on its
     # stderr as it cleans them up (it inherits this environment).
-    os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"),
-                                                          "ignore::UserWarning:multiprocessing.resource_tracker"]))
+    quiet = "ignore::UserWarning:multiprocessing.resource_tracker"
+    if quiet not in os.environ.get("PYTHONWARNINGS", ""):
+        os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"), quiet]))
     try:
         import dask  # heavy: imported on use (the scheduler's own scratch space follows this setting)
 
-        dask.config.set({"temporary-directory": scratch})
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=40, security=security, local_directory=scratch,
-                               preload=["cosim.jobs.worker_watch"])
+        # The workers' runs put their supervision folders into it too (TMPDIR): a worker that dies with this
+        # command cannot remove them, the command's removal of the scratch folder does.
+        with dask.config.set({"temporary-directory": scratch}):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                   silence_logs=40, security=security, local_directory=scratch,
+                                   preload=["cosim.jobs.worker_watch"], env={"TMPDIR": scratch})
     except BaseException:
         shutil.rmtree(scratch, ignore_errors=True)
         raise

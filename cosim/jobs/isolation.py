@@ -45,7 +45,7 @@ def run_child(cmd: list[str], input: str | None = None, timeout: float | None = 
     """
     env = dict(os.environ if env is None else env, **{PARENT_ENV: str(os.getpid())})  # it dies with this process
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE if input is not None else subprocess.DEVNULL,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, errors="replace", env=env,
                             start_new_session=True)
 
     def forward() -> None:  # the signal this process got (SIGTERM stops a hung child's run within its grace)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import math
 import platform
+import threading
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
@@ -133,23 +134,25 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     sup = Supervised(limits, interrupt, progress=_time_progress(progress, sc.stop_time),
                      columns=len(master.record), on_stall=on_stall) if limits else None
 
+    rescue = _Once()  # the beacon's rows go to result.csv.part once, by the run's end or by an abort
+
     def abort() -> None:  # a second Ctrl-C: every row recorded becomes result.csv; nothing is left in $TMPDIR
         where = ""
         if sup is not None:
             sup.kill()
             if sup.beacon is not None:
                 where = f" while {sup.beacon.read().where()}"
-                append_rows(csv.part, *sup.beacon.pending_rows())
+                rescue.do(lambda: append_rows(csv.part, *sup.beacon.pending_rows()))
             sup.close()
         for stream_ in (csv, times_csv) if times_csv else (csv,):
             stream_.close()
             if stream_.part.exists():
                 stream_.part.replace(stream_.path)
         if not metrics_written:
-            status, what = ("terminated", f"a second {signal_label(interrupt.signal)}") if interrupt.terminated \
-                else ("interrupted", "a second Ctrl-C")
-            write_json(metrics_path, {"status": status, "reason": f"aborted by {what}{where}; result.csv holds the "
-                                                                  "rows written until then", **about})
+            status = "terminated" if interrupt.terminated else "interrupted"
+            write_json(metrics_path, {"status": status, "reason": f"aborted {interrupt.abort_cause}{where}; "
+                                                                  "result.csv holds the rows written until then",
+                                      **about})
         master.remove_unpacked()
 
     metrics_written = False
@@ -162,7 +165,7 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                                 **run_kwargs)
             metrics = stream.metrics(result)
         else:
-            result, metrics = _supervised(sup, master, sc, run_args, run_kwargs, csv, stream)
+            result, metrics = _supervised(sup, master, sc, run_args, run_kwargs, csv, stream, rescue)
         files = [csv.finish()] if csv.part.exists() else []
         if times_csv is not None and times_csv.part.exists():
             files.append(times_csv.finish())
@@ -215,8 +218,21 @@ def _time_progress(progress, stop_time: float):
     return report
 
 
+class _Once:
+    """A piece of work done once, by whichever thread comes first (the run's end, or an abort's)."""
+
+    def __init__(self) -> None:
+        self.lock, self.done = threading.Lock(), False
+
+    def do(self, work: Callable[[], None]) -> None:
+        with self.lock:
+            if not self.done:
+                self.done = True
+                work()
+
+
 def _supervised(sup: Supervised, master: Master, sc: Scenario, run_args: tuple, run_kwargs: dict, csv: CsvStream,
-                stream: MetricsStream) -> tuple[RunResult, dict]:
+                stream: MetricsStream, rescue: _Once) -> tuple[RunResult, dict]:
     """The run in a supervised child: its result and metrics, or, if it died, those of the rows it had written."""
 
     def work(beacon, intr) -> tuple[RunResult, dict]:
@@ -234,7 +250,7 @@ def _supervised(sup: Supervised, master: Master, sc: Scenario, run_args: tuple, 
     if outcome.value is not None:  # out of time, but it stopped at its next communication point with everything
         result, metrics = outcome.value
     else:  # every row it recorded: those flushed to result.csv.part, and those still in the beacon's block
-        append_rows(csv.part, *sup.beacon.pending_rows())
+        rescue.do(lambda: append_rows(csv.part, *sup.beacon.pending_rows()))
         result = _partial_result(csv.part, sc, ending, [f"{c}.{v}" for c, v in master.record])
         stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
         stream.begin(result.names)
