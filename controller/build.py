@@ -22,6 +22,7 @@ from pathlib import Path
 from fmpy import read_model_description
 
 from plant_fmu import __version__
+from plant_fmu.build import die_with_parent
 from plant_fmu.trim import linearize, trim
 from plant_fmu.variables import STATES
 
@@ -80,7 +81,7 @@ def _build(script_name: str, out: Path, extra_files: dict[str, str] | None = Non
         extra = Path(tmp) / "extra.json"
         extra.write_text(json.dumps(extra_files or {}))
         proc = subprocess.run([sys.executable, "-m", "controller.build", script_name, str(out), str(extra)],
-                              capture_output=True, text=True, cwd=HERE.parent,
+                              capture_output=True, text=True, cwd=HERE.parent, preexec_fn=die_with_parent,
                               start_new_session=True)  # a Ctrl-C waits for the build, not kills it half-done
     if proc.returncode != 0:
         lines = (proc.stderr or proc.stdout).strip().splitlines()

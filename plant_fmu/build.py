@@ -9,8 +9,10 @@ with the trim baked in as start values.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
+import signal
 import shutil
 import subprocess
 import tempfile
@@ -115,6 +117,15 @@ def available_platforms() -> list[str]:
     return resolve_platforms(None)
 
 
+def die_with_parent() -> None:
+    """In a build's child process, before it runs its program (a preexec_fn): the kernel ends it when the process
+    that started it dies, so that a command killed mid-build leaves no compiler running (Linux; elsewhere nothing)."""
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def compile_shared(sources: list[Path], output: Path, extra_flags: list[str] | None = None,
                    platform: str = NATIVE, name: str = MODEL_NAME) -> None:
     """Compile the sources into a shared library for a target with the project's warning flags."""
@@ -127,7 +138,8 @@ def compile_shared(sources: list[Path], output: Path, extra_flags: list[str] | N
         flags = [*CFLAGS, *target.flags]
     cmd = [target.cc, *flags, *(extra_flags or []), "-shared", "-I", str(sources[0].parent),
            "-o", str(output), *map(str, sources), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, start_new_session=True)  # Ctrl-C: finish, then stop
+    proc = subprocess.run(cmd, capture_output=True, text=True, start_new_session=True,  # Ctrl-C: finish, then stop
+                          preexec_fn=die_with_parent)
     if proc.returncode != 0:
         errors = [line for line in proc.stderr.splitlines() if "error" in line] or [proc.stderr.strip()]
         raise BuildError(f"compiling {name} for {platform} failed: {errors[0]}")

@@ -26,6 +26,7 @@ REAPER = ROOT / "tests" / "process_reaper.py"
     ("compare", 8.0, 3),  # compare, its run command, that run's supervised child
     ("campaign", 14.0, 4),  # the command, a Dask worker, the worker's run and the resource tracker
     ("margins", 14.0, 4),
+    ("build", 1.5, 2),  # the command and a compiler (its own compiler passes end with their file)
 ])
 def test_sigkill_of_a_command_leaves_no_process_of_its_tree_after_5_s(test_fmu, scratch, command, delay, least):
     cwd, env = scratch
@@ -37,6 +38,7 @@ def test_sigkill_of_a_command_leaves_no_process_of_its_tree_after_5_s(test_fmu, 
             "campaign": ["campaign", "--controller", hang, "--samples", "2", "--stop-time", "2", "--workers", "1",
                          "--out", "camp"],
             "margins": ["margins", "--controller", hang, "--channel", "delta_e", "--workers", "1", "--out", "m"],
+            "build": ["build", "--out", "fresh-build", "--platforms", "linux64"],
             }[command]
     proc = subprocess.run([sys.executable, str(REAPER), str(delay), "5", sys.executable, "-m", "cosim.cli", *args],
                           cwd=cwd, env=env, capture_output=True, text=True, timeout=120)
