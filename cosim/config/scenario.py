@@ -256,7 +256,7 @@ def load_scenario(name_or_file: str) -> Scenario:
     system_ref = r.get("system", str)
     system_path = (path.parent / system_ref) if not Path(system_ref).is_absolute() else Path(system_ref)
     if not system_ref.strip() or system_path.is_dir():
-        raise ConfigError(f"{path}: system = {system_ref!r}: {system_path} is a directory, not a system file")
+        raise ConfigError(f"{path}: system = {system_ref!r}: {system_path}: is a directory, not a system file")
     system = load_system(system_path)
     controller = r.get("controller", str, "")
     start = r.get("start_time", float, 0.0)

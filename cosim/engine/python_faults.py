@@ -15,6 +15,7 @@ from __future__ import annotations
 import functools
 import inspect
 import sys
+import time
 import traceback
 from pathlib import Path
 from typing import Callable
@@ -63,8 +64,6 @@ def watch(resources: str, model_name: str) -> bool:
 
 def call_overhead_ns(calls: int = 200_000) -> float:
     """What the wrapping adds to one callback, in ns: a trivial do_step called wrapped and unwrapped (best of 5)."""
-    import time
-
     class Slave:
         def do_step(self, t, dt):
             return True
