@@ -844,8 +844,9 @@ class Master:
         name = STATUS[status] if 0 <= status < len(STATUS) else str(status)
         explained = f.message()
         message = explained or f"{call} returned {name}"
+        raised = python_faults.take(f.name) if f.python else None
         self.fault = {"fmu": f.name, "call": call, "fmi_status": name, "call_time": t, "message": explained,
-                      "python": bool(f.python and explained and python_faults.take(f.name))}
+                      "python": bool(raised) and explained == raised}
         if status == 2:
             terminated, last = f.discard_detail(call)
             detail = f"last successful time {last:.6g}" if math.isfinite(last) else ""

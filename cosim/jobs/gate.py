@@ -22,6 +22,7 @@ from xml.sax.saxutils import quoteattr
 from ..engine.supervisor import DIED
 from ..reporting.durations import duration
 from ..reporting.results import atomic_file
+from ..reporting.statuses import ended
 
 
 @dataclass
@@ -68,10 +69,8 @@ def not_judged(metrics: dict) -> str:
     status, reason = metrics.get("status", ""), metrics.get("reason", "")
     end = metrics.get("rows_kept_to", metrics.get("end_time"))
     at = f" at t = {end:.6g} s" if isinstance(end, (int, float)) and math.isfinite(end) else ""
-    how = {"error": f"ended in error{at}", "discard": f"ended with a Discard{at}", "timeout": "timed out",
-           "out of memory": "ran out of memory", "crashed": "crashed", "interrupted": f"was interrupted{at}",
-           "terminated": f"was terminated{at}"}.get(status, status)
-    return f"not judged: the run {how} ({reason})"
+    timed = status in ("error", "discard", "interrupted", "terminated")  # it stopped at a communication point
+    return f"not judged: the run {ended(status)}{at if timed else ''} ({reason})"
 
 
 def step_cases(metrics: dict, bounds: dict[str, float], with_max: bool = False) -> list[Case]:

@@ -229,7 +229,7 @@ def check_margins(scenario: str, controller: str, min_gain_db: float | None, min
                                          f"{nominal.get('reason', '')}",
                             kind="error", category=nominal["status"]))
         elif nominal.get("status") != "ok":  # an FMU failed without any perturbation: no verdict on stability
-            out.append(Case(name, False, f"not judged: the nominal loop's trial ended in {nominal.get('status')} "
+            out.append(Case(name, False, f"not judged: the nominal loop's trial {ended(nominal.get('status'))} "
                                          f"({nominal.get('reason', '')})", kind="error", category=nominal["status"]))
         elif not ok:
             out.append(Case(name, False, f"the nominal loop is not stable ({why})"))
@@ -238,7 +238,7 @@ def check_margins(scenario: str, controller: str, min_gain_db: float | None, min
                                          f"{row.get('reason', '')}",
                             kind="error", category=row["status"]))
         elif row.get("status") != "ok":  # counted unstable (the criterion): say what happened, not only that
-            out.append(Case(name, False, f"not stable at {value:g} {unit}: the trial ended in {row.get('status')} "
+            out.append(Case(name, False, f"not stable at {value:g} {unit}: the trial {ended(row.get('status'))} "
                                          f"at t = {row.get('end_time', math.nan):.6g} s ({row.get('reason', '')})"))
         else:
             stable, why_not = criterion.judge(row, nominal.get("envelopes"))
