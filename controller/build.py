@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -22,7 +23,7 @@ from pathlib import Path
 from fmpy import read_model_description
 
 from plant_fmu import __version__
-from plant_fmu.build import die_with_parent
+from plant_fmu.build import die_with_parent, fmi_headers_dir
 from plant_fmu.trim import linearize, trim
 from plant_fmu.variables import STATES
 
@@ -47,9 +48,9 @@ class ControllerBuildError(RuntimeError):
 def laws_digest() -> str:
     """Hash of the law modules and FMU scripts: names the bundled package and stamps builds."""
     h = hashlib.sha256(__version__.encode())  # the version is in every FMU's generationTool
-    h.update(repr(python_library()).encode())  # the interpreter its binary is linked to (c_host_ready)
+    h.update(repr(sorted(python_record().items())).encode())  # the interpreter its launcher starts
     for path in [*(HERE / m for m in LAW_MODULES), *sorted(FMU_SCRIPTS.glob("*.py")), Path(__file__),
-                 HERE / "c" / "python_global.c"]:
+                 *sorted((HERE / "c").glob("*.c"))]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()
@@ -129,7 +130,7 @@ def _build_here(script_name: str, out: Path, extra_files: dict[str, str] | None 
 
 def _stamp_generation_tool(built: Path, dest: Path) -> None:
     """Copy an FMU, its modelDescription's generationTool saying which hfv-cosim built it (with what), and its
-    linux64 binary made loadable by a plain C host where possible (`c_host_ready`)."""
+    linux64 binary behind this interpreter's launcher where one can be built (`python_launcher`)."""
     with zipfile.ZipFile(built) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as out:
         for item in src.infolist():
             data = src.read(item)
@@ -137,64 +138,82 @@ def _stamp_generation_tool(built: Path, dest: Path) -> None:
                 data = re.sub(rb'generationTool="([^"]*)"',
                               lambda m: b'generationTool="hfv-cosim %s (%s)"' % (__version__.encode(), m.group(1)),
                               data, count=1)
-            if item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
-                ready = c_host_ready(data)
-                if ready is not None:
-                    data, shim = ready
-                    out.writestr(f"binaries/linux64/{PYTHON_GLOBAL_LIBRARY}", shim)
+            folder, _, name = item.filename.rpartition("/")
+            if folder == "binaries/linux64" and name.endswith(".so"):
+                model = name.removesuffix(".so")
+                launcher = python_launcher(model)
+                if launcher is not None:  # pythonfmu's binary goes beside it, under the name the launcher loads
+                    real = zipfile.ZipInfo(f"{folder}/{model}{PYTHONFMU_SUFFIX}", item.date_time)
+                    real.compress_type, real.external_attr = item.compress_type, item.external_attr
+                    out.writestr(item, launcher)
+                    item = real
             out.writestr(item, data)
 
 
-PYTHON_GLOBAL_SOURCE = HERE / "c" / "python_global.c"
-PYTHON_GLOBAL_LIBRARY = "libhfv_python_global.so"
+PYTHON_LAUNCHER_SOURCE = HERE / "c" / "python_launcher.c"
+PYTHONFMU_SUFFIX = ".pythonfmu.so"  # pythonfmu's own binary, renamed beside the launcher: Model.pythonfmu.so
 
 
 def python_library() -> tuple[str, str] | None:
     """(soname, folder) of this interpreter's shared library, or None when the interpreter is linked statically
-    (a Python FMU's binary must then not load a second copy of it)."""
+    (there is then no library for a C host to load)."""
     soname, folder = sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LIBDIR")
     if not (sysconfig.get_config_var("Py_ENABLE_SHARED") and soname and folder and (Path(folder) / soname).exists()):
         return None
     return soname, folder
 
 
-def c_host_ready(binary: bytes) -> tuple[bytes, bytes] | None:
-    """A pythonfmu binary that a plain C host (fmusim, OMSimulator's command line) loads without LD_PRELOAD,
-    and the small library it then needs beside it; None where that cannot be done here (a static interpreter,
-    no patchelf or gcc), and the binary stays as pythonfmu built it.
+def python_record() -> dict[str, str]:
+    """The Python a controller FMU built here needs where no Python runs (a C host): this one.
 
-    pythonfmu's binary calls the interpreter but is not linked against it. The copy gets DT_NEEDED entries
-    for the interpreter's library and for PYTHON_GLOBAL_LIBRARY (controller/c/python_global.c, which puts
-    the interpreter's symbols in the global scope for its extension modules), and a RUNPATH of its own
-    folder and the interpreter's: it runs where this Python is installed. pythonfmu's sources are untouched.
+    `executable` is sys.executable (a venv's own, so that the venv's site-packages come with it), `library` the
+    absolute path of its shared library ('' for an interpreter linked statically, which a C host cannot load).
     """
-    link, gcc, patchelf = python_library(), shutil.which("gcc"), patchelf_program()
-    if not (link and patchelf and gcc):
+    link = python_library()
+    return {"version": platform.python_version(), "hexversion": f"0x{sys.hexversion:08x}",
+            "executable": sys.executable or "", "library": str(Path(link[1]) / link[0]) if link else ""}
+
+
+def _c_string(text: str) -> str:
+    """A C string literal of text's bytes (a path may hold any byte but NUL)."""
+    return '"' + "".join(chr(b) if 0x20 <= b < 0x7F and chr(b) not in '"\\?' else f"\\{b:03o}"
+                         for b in os.fsencode(text)) + '"'
+
+
+def python_launcher(model_identifier: str, record: dict[str, str] | None = None) -> bytes | None:
+    """The linux64 binary of a Python FMU whose pythonfmu binary is `<model_identifier>.pythonfmu.so` beside it:
+    controller/c/python_launcher.c, built for the Python of `record` (by default `python_record()`, this
+    interpreter: its headers are compiled in). None, with a line on stderr, where it cannot be built here (no
+    gcc, no Python headers): the FMU then keeps pythonfmu's binary as it comes.
+
+    In a Python host it forwards every call to pythonfmu's binary; in a C host it first starts that Python,
+    whatever PATH, PYTHONHOME, PYTHONPATH or an active venv say, or logs one line naming it and fails
+    fmi2Instantiate where it is missing (docs/controllers.md, "The Python a controller FMU needs").
+    """
+    record = record or python_record()
+    gcc, include = shutil.which("gcc"), sysconfig.get_paths()["include"]
+    if not (gcc and record["executable"] and (Path(include) / "Python.h").exists()):
+        print("controller build: no gcc, sys.executable or Python.h here: the binary stays as pythonfmu made it",
+              file=sys.stderr)
         return None
-    soname, folder = link
-    with tempfile.TemporaryDirectory(prefix="hfv-c-host-") as tmp:
-        so, shim = Path(tmp) / "fmu.so", Path(tmp) / PYTHON_GLOBAL_LIBRARY
-        so.write_bytes(binary)
+    macros = {"HFV_MODEL": _c_string(model_identifier),
+              "HFV_REAL_BINARY": _c_string(model_identifier + PYTHONFMU_SUFFIX),
+              "HFV_PYTHON_VERSION": _c_string(record["version"]), "HFV_PYTHON_HEXVERSION": record["hexversion"],
+              "HFV_PYTHON_EXECUTABLE": _c_string(record["executable"]),
+              "HFV_PYTHON_LIBRARY": _c_string(record["library"])}
+    with tempfile.TemporaryDirectory(prefix="hfv-launcher-") as tmp:
+        so = Path(tmp) / "launcher.so"
         try:
             subprocess.run([gcc, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2", "-shared", "-fPIC",
-                            f'-DPYTHON_LIBRARY="{soname}"', str(PYTHON_GLOBAL_SOURCE), "-o", str(shim), "-ldl"],
-                           check=True, capture_output=True)
-            subprocess.run([patchelf, "--add-needed", PYTHON_GLOBAL_LIBRARY, "--add-needed", soname,
-                            "--set-rpath", f"$ORIGIN:{folder}", str(so)], check=True, capture_output=True)
-        except (OSError, subprocess.CalledProcessError) as exc:  # the FMU is then pythonfmu's, as it comes
-            print(f"controller build: the binary stays as pythonfmu made it ({exc})", file=sys.stderr)
+                            "-fvisibility=hidden", "-pthread", "-Wl,-z,defs", "-isystem", include,
+                            f"-I{fmi_headers_dir()}", *(f"-D{k}={v}" for k, v in macros.items()),
+                            str(PYTHON_LAUNCHER_SOURCE), "-o", str(so), "-ldl"],
+                           check=True, capture_output=True, text=True)
+        except (OSError, subprocess.CalledProcessError) as exc:
+            detail = getattr(exc, "stderr", None) or exc
+            print(f"controller build: the binary stays as pythonfmu made it ({detail})", file=sys.stderr)
             return None
-        return so.read_bytes(), shim.read_bytes()
-
-
-def patchelf_program() -> str | None:
-    """pip's patchelf: in this environment's scripts (a venv need not be activated, or --user), else on PATH."""
-    for folder in (sysconfig.get_path("scripts"), sysconfig.get_path("scripts", f"{os.name}_user"),
-                   str(Path(sys.executable).parent)):
-        candidate = Path(folder or "") / "patchelf"
-        if folder and candidate.is_file() and os.access(candidate, os.X_OK):
-            return str(candidate)
-    return shutil.which("patchelf")
+        return so.read_bytes()
 
 
 def _stamped(out: Path, key: str, make) -> Path:
