@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import os
@@ -11,17 +10,16 @@ import sys
 import tempfile
 import time
 import traceback
-import zipfile
 from pathlib import Path
 
 from controller.build import ControllerBuildError
-from plant_fmu.build import ALIASES, FMU_NAMES, NATIVE, NATIVE_MODELS, TARGETS, BuildError, build, ensure_built
+from plant_fmu.build import ALIASES, FMU_NAMES, NATIVE, TARGETS, BuildError, build, describe_built, ensure_built
 from plant_fmu.reference_variables import REFERENCE
 from plant_fmu.trim import PlantError, TrimError, trim
 
 from . import __version__
 from .config.catalog import CONTROLLERS, DEFAULT_BUILD_DIR, DEFAULT_CONTROLLER, PLANTS, default_build_dir
-from .config.scenario import EXAMPLES, PROJECT_SCENARIOS, is_scenario, load_scenario, load_system, scenario_dirs
+from .config.scenario import EXAMPLES, PROJECT_SCENARIOS, listed_scenarios, load_scenario
 from .engine.interrupt import INTERRUPT, Interrupted
 from .engine.master import ConfigError
 from .engine.pacing import MAX_FACTOR
@@ -29,11 +27,11 @@ from .engine.supervisor import DEFAULT_MAX_MEMORY_MB, DIED, MIN_MEMORY_MB, Limit
 from .jobs.bench import main as bench_main
 from .jobs.campaign import run_campaign, tls_security
 from .jobs.compare import compare
-from .jobs.contract_check import smoke_violations, violations
-from .jobs.gate import STOPPED, Case, cases, not_judged, step_cases, write_junit
+from .jobs.contract_check import CHECK_TIMEOUT, SMOKE_SECONDS, check_controller
+from .jobs.gate_run import GATE_TIMEOUT, died_line, run_gate
 from .reporting.durations import duration
-from .jobs.margins import (CHANNELS, MIN_TRIAL_SECONDS, check_margins, find_margins, margin_case_names,
-                           trial_length_problem)
+from .jobs.margins import CHANNELS, find_margins
+from .jobs import run_size
 from .jobs.run import prepare, run_scenario
 from .jobs.ssp import README, export_ssp
 from .reporting.progress import ProgressBar
@@ -41,9 +39,6 @@ from .reporting.statuses import ended
 from .reporting.results import probe_outputs
 
 EXIT_OK, EXIT_ENDED_EARLY, EXIT_USAGE, EXIT_BUG = 0, 1, 2, 3
-GATE_TIMEOUT = 1800.0  # s: a gate's run (and each margin trial) that takes longer has hung; CI never waits forever
-CHECK_TIMEOUT = 120.0  # s: check-controller's smoke run
-SMOKE_SECONDS = 2.0  # simulated seconds of check-controller's smoke run
 
 
 class CliError(Exception):
@@ -138,11 +133,8 @@ def cmd_build(args: argparse.Namespace) -> int:
 
     platforms = [p.strip() for p in args.platforms.split(",") if p.strip()] if args.platforms else None
     build(args.out, platforms)
-    for version, name in [item for model in NATIVE_MODELS for item in model.fmu_names.items()]:
-        fmu = Path(args.out) / name
-        binaries = sorted(n.split("/")[1] for n in zipfile.ZipFile(fmu).namelist() if n.startswith("binaries/"))
-        digest = hashlib.sha256(fmu.read_bytes()).hexdigest()
-        print(f"built {fmu}  (FMI {version}.0: {', '.join(binaries)})  sha256 {digest}")
+    for fmu in describe_built(args.out):
+        print(f"built {fmu['file']}  (FMI {fmu['fmi_version']}: {', '.join(fmu['platforms'])})  sha256 {fmu['sha256']}")
     return 0
 
 
@@ -223,7 +215,8 @@ def _timing_lines(m: dict) -> list[str]:
     """Each FMU's doStep p50/p99/max, and a paced run's lateness and overruns, for the run's summary."""
     timing = m.get("step_timing") or {}
     timed = any(channels["doStep"]["count"] for channels in timing.values())
-    lines = [f"  {'doStep':<22} {'p50':>9} {'p99':>9} {'max':>9}  at t [s]"] if timed else []
+    partial = f"   (partial: the steps to t = {m['step_timing_to']:.6g} s)" if m.get("step_timing_partial") else ""
+    lines = [f"  {'doStep':<22} {'p50':>9} {'p99':>9} {'max':>9}  at t [s]{partial}"] if timed else []
     for fmu, channels in timing.items():
         s = channels["doStep"]
         if s["count"]:
@@ -275,7 +268,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                            figures=not args.no_figures, progress=bar, record_every=args.record_every,
                            overrides=_parse_sets(args.set), overrides_source="--set", plant=args.plant,
                            limits=_limits(args), realtime=args.realtime, step_times=args.step_times,
-                           on_stall=bar.say)
+                           on_stall=bar.say, force=args.force)
     finally:
         bar.close()
     print(_summary(out))
@@ -331,7 +324,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     try:
         entries = compare(args.scenario, controllers, out, step=args.step, scheme=args.scheme,
                           stop_time=args.stop_time, jobs=args.jobs, timeout=args.timeout,
-                          build_dir=args.build_dir, progress=bar, max_memory_mb=args.max_memory)
+                          build_dir=args.build_dir, progress=bar, max_memory_mb=args.max_memory, force=args.force)
     finally:
         bar.close()
     print((out / "comparison.md").read_text())
@@ -349,30 +342,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_check_controller(args: argparse.Namespace) -> int:
-
-    if not Path(args.fmu).is_file():
-        raise CliError(f"{args.fmu}: no such file")
-    system = load_system(args.system)
-    contract = system.contracts.get(args.role)
-    if contract is None:
-        raise CliError(f"{args.system}: no [contract.{args.role}]")
-    found = violations(args.fmu, contract)
-    smoke = ""
-    if not found and not args.static:
-        if args.role != "controller":
-            smoke = f"no smoke run: it runs an FMU as the controller, not as '{args.role}' (--static skips it)"
-        else:
-            found, smoke = smoke_violations(args.fmu, contract, args.scenario, SMOKE_SECONDS, _limits(args),
-                                            args.build_dir)
-            if INTERRUPT.requested:  # stopped from outside: the smoke run says nothing of the FMU
-                print(f"hfv-cosim: check-controller {INTERRUPT.stopped()} during its smoke run; the static checks "
-                      "passed, the smoke run gave no verdict", file=sys.stderr)
-                return EXIT_ENDED_EARLY
+    """Every violation of the contract; exit 1 if there is one."""
+    checked = check_controller(args.fmu, args.system, args.role, args.static, args.scenario, _limits(args),
+                               args.build_dir)
+    if checked.interrupted:  # stopped from outside: the smoke run says nothing of the FMU
+        print(f"hfv-cosim: check-controller {INTERRUPT.stopped()} during its smoke run; the static checks "
+              "passed, the smoke run gave no verdict", file=sys.stderr)
+        return EXIT_ENDED_EARLY
+    found, contract = checked.violations, checked.contract
     if not found:
         print(f"{Path(args.fmu).name} obeys the {args.role} contract of {args.system} "
               f"(inputs {' '.join(contract.inputs)}; outputs {' '.join(contract.outputs)})")
-        if smoke:
-            print(f"  {smoke}")
+        if checked.note:
+            print(f"  {checked.note}")
         return 0
     print(f"{Path(args.fmu).name} breaks the {args.role} contract of {args.system} "
           f"({len(found)} violation{'s' if len(found) != 1 else ''}):")
@@ -382,6 +364,7 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
 
 
 def cmd_gate(args: argparse.Namespace) -> int:
+    """The options' bounds parsed; the gate run by jobs/gate_run.py; exit 0 only if every case passed."""
 
     bounds = {}
     if args.max_V_err is not None:
@@ -409,65 +392,19 @@ def cmd_gate(args: argparse.Namespace) -> int:
         if name in step_bounds:
             raise CliError(f"--max-step-us {name} is given twice ({step_bounds[name]:g} and {bound:g} µs)")
         step_bounds[name] = bound
-    if args.max_step_includes_max and not step_bounds:
-        raise CliError("--max-step-includes-max needs at least one --max-step-us NAME=X")
-    margins = args.min_gain_margin_db is not None or args.min_delay_margin_ms is not None
-    if not bounds and not margins and not step_bounds:
-        raise CliError("gate needs at least one bound (--max-V-err, --max-h-err, --max-err NAME=X, "
-                       "--max-step-us NAME=X, --min-gain-margin-db or --min-delay-margin-ms)")
-    for name, value in bounds.items():
-        if not (math.isfinite(value) and value >= 0):
-            raise CliError(f"the bound on {name}~ must be a non-negative number, got {value}")
-    security = _security(args)
-    system = load_scenario(args.scenario).system
-    tracked = [t.name for t in system.tracking]
-    unknown = [n for n in bounds if n not in tracked]
-    if unknown:
-        raise CliError(f"--max-err {unknown[0]}: the scenario tracks no signal '{unknown[0]}' "
-                       f"(it tracks {', '.join(tracked) or 'none'})")
-    if margins and args.stop_time is not None:  # before the gate's run: the trials would be judged on too little
-        start = load_scenario(args.scenario).start_time
-        short = trial_length_problem(args.stop_time - start, f"--stop-time {args.stop_time:g}")
-        if short:
-            raise CliError(f"{short}; give --stop-time {MIN_TRIAL_SECONDS:g} or more, or leave it out for the "
-                           "scenario's own")
-    unknown = [n for n in step_bounds if n not in system.fmus]
-    if unknown:
-        raise CliError(f"--max-step-us {unknown[0]}: the system {system.path} has no FMU '{unknown[0]}' "
-                       f"(it has {', '.join(system.fmus)})")
     out_dir = Path(_out_dir(args, f"results/gate-{Path(args.controller).stem}-{Path(args.scenario).stem}"))
-    out = run_scenario(args.scenario, out_dir, controller=args.controller, step=args.step, scheme=args.scheme,
-                       stop_time=args.stop_time, build_dir=args.build_dir, figures=False,
-                       also_writes=[Path(args.junit)] if args.junit else [], limits=_limits(args))
-    all_cases = cases(out.metrics, bounds) + step_cases(out.metrics, step_bounds, args.max_step_includes_max)
-    if margins:
-        t0 = time.perf_counter()
-        if out.metrics["status"] != "ok":  # the trials would fail as the run did (or wait as long): say so
-            stopped = out.metrics["status"] in STOPPED
-            checked = [Case(name, False, not_judged(out.metrics).replace("not judged", "not run"),
-                            kind="error" if stopped else "skipped", category=out.metrics["status"] if stopped else "")
-                       for name, *_ in margin_case_names(args.min_gain_margin_db, args.min_delay_margin_ms)]
-        else:
-            checked = check_margins(args.scenario, args.controller, args.min_gain_margin_db,
-                                    args.min_delay_margin_ms, workers=args.workers, scheduler=args.scheduler,
-                                    stop_time=args.stop_time, step=args.step, scheme=args.scheme,
-                                    build_dir=args.build_dir, timeout=args.timeout, security=security,
-                                    max_memory_mb=args.max_memory)
-        seconds = (time.perf_counter() - t0) / max(1, len(checked))
-        for c in checked:
-            c.seconds = seconds
-        all_cases += checked
-    suite = f"gate {Path(args.controller).stem} on {Path(args.scenario).stem}"
-    if args.junit:
-        write_junit(args.junit, suite, all_cases)
-    for c in all_cases:
+    security = _security(args)
+    outcome = run_gate(args.scenario, args.controller, out_dir, bounds, step_bounds, args.max_step_includes_max,
+                       args.min_gain_margin_db, args.min_delay_margin_ms, args.junit, step=args.step,
+                       scheme=args.scheme, stop_time=args.stop_time, workers=args.workers, scheduler=args.scheduler,
+                       security=security, timeout=args.timeout, max_memory_mb=args.max_memory,
+                       build_dir=args.build_dir, force=args.force)
+    for c in outcome.cases:
         print(f"  {c.label:<5} {c.name}: {c.message}".splitlines()[0])
-    passed = all(c.passed for c in all_cases) and not out.interrupted
-    if out.metrics["status"] in DIED:
-        print(f"hfv-cosim: the run {ended(out.metrics['status'])}: {out.metrics['reason']}".splitlines()[0],
-              file=sys.stderr)
-    print(f"{suite}: {'passed' if passed else 'FAILED'}")
-    return EXIT_OK if passed else EXIT_ENDED_EARLY
+    if died_line(outcome):
+        print(f"hfv-cosim: {died_line(outcome)}", file=sys.stderr)
+    print(f"{outcome.suite}: {'passed' if outcome.passed else 'FAILED'}")
+    return EXIT_OK if outcome.passed else EXIT_ENDED_EARLY
 
 
 ENDINGS = {"error": "ended in error", "discard": "ended in discard", "worker-lost": "lost to a worker's death"}
@@ -493,7 +430,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.dry_run:
         plan = run_campaign(args.scenario, args.controller, args.samples, args.uncertainty, out, seed=args.seed,
                             workers=args.workers, scheduler=args.scheduler, timeout=args.timeout,
-                            stop_time=args.stop_time, build_dir=args.build_dir, dry_run=True)
+                            stop_time=args.stop_time, build_dir=args.build_dir, dry_run=True, force=args.force)
         print(f"campaign of {plan['samples']} runs checked (nothing was run); the draws span:")
         for ref, span in plan["parameters"].items():
             print(f"  {ref:<28} " + (f"{span[0]:.6g} .. {span[1]:.6g}" if len(span) == 2 and
@@ -505,7 +442,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         summary = run_campaign(args.scenario, args.controller, args.samples, args.uncertainty, out, seed=args.seed,
                                workers=args.workers, scheduler=args.scheduler, timeout=args.timeout,
                                stop_time=args.stop_time, build_dir=args.build_dir, progress=bar,
-                               security=security, max_memory_mb=args.max_memory)
+                               security=security, max_memory_mb=args.max_memory, force=args.force)
     finally:
         bar.close()
     print((out / "summary.md").read_text())
@@ -548,7 +485,7 @@ def cmd_margins(args: argparse.Namespace) -> int:
                                max_gain_db=args.max_gain_db, max_delay_ms=args.max_delay_ms, timeout=args.timeout,
                                build_dir=args.build_dir, progress=bar, security=_security(args),
                                figures=not args.no_figures, linear=args.linear, overrides=_parse_sets(args.set),
-                               max_memory_mb=args.max_memory)
+                               max_memory_mb=args.max_memory, force=args.force)
     finally:
         bar.close()
     print((out / "margins.md").read_text())
@@ -563,15 +500,9 @@ def cmd_margins(args: argparse.Namespace) -> int:
 def cmd_scenarios(args: argparse.Namespace) -> int:
     """List the scenarios a name finds (./scenarios first, then the bundled ones) and the bundled files."""
     print("Scenarios (hfv-cosim run --scenario NAME):")
-    seen = set()
-    for d in scenario_dirs():
-        for f in sorted(d.glob("*.toml")) if d.is_dir() else []:
-            if f.stem in seen or not is_scenario(f):
-                continue
-            seen.add(f.stem)
-            sc = load_scenario(str(f))
-            print(f"  {f.stem:<16} {sc.description[:90]}")
-            print(f"  {'':<16} {f}")
+    for name, f in listed_scenarios():
+        print(f"  {name:<16} {load_scenario(str(f)).description[:90]}")
+        print(f"  {'':<16} {f}")
     print(f"Bundled system file, uncertainty set and the PID example: {PROJECT_SCENARIOS}, {EXAMPLES}")
     print("Copy them for editing with: hfv-cosim init DIR")
     return EXIT_OK
@@ -634,6 +565,14 @@ def _add_limits(p: argparse.ArgumentParser, timeout: float | None, of: str) -> N
                         f"(default {DEFAULT_MAX_MEMORY_MB:g})")
 
 
+def _add_force(p: argparse.ArgumentParser, of: str, csv: bool = True) -> None:
+    """--force: go ahead with a run too big to be meant (cosim/jobs/run_size.py), which is otherwise refused."""
+    size = f" or a result.csv of more than {run_size.MAX_CSV_BYTES / 1e9:g} GB" if csv else ""
+    p.add_argument("--force", action="store_true",
+                   help=f"run even if {of} would make more than {run_size.MAX_STEPS:,} communication steps{size} "
+                        "(refused otherwise, before anything runs, as a step or stop time given by mistake)")
+
+
 def _add_build_dir(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--build-dir", default=default_build_dir(),
@@ -670,6 +609,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--step-times", action="store_true",
                    help="also write every communication point's call durations per FMU to step_times.csv")
     _add_limits(p, None, "the run")
+    _add_force(p, "the run")
     _add_build_dir(p)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=cmd_run)
@@ -693,6 +633,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=POSITIVE, help="end time in s (default: the scenario's)")
     p.add_argument("--jobs", type=POSITIVE_INT, default=1, help="runs at the same time (default 1)")
     _add_limits(p, GATE_TIMEOUT, "each controller's run")
+    _add_force(p, "a controller's run")
     p.add_argument("--out", help="output directory (default results/compare-SCENARIO)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_compare)
@@ -733,6 +674,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--junit", help="write a JUnit XML report here")
     p.add_argument("--out", help="where the run's files go (default results/gate-CONTROLLER-SCENARIO)")
     _add_limits(p, GATE_TIMEOUT, "the run (and each margin trial)")
+    _add_force(p, "the run (or a margin trial)")
     _add_build_dir(p)
     p.set_defaults(func=cmd_gate)
 
@@ -747,6 +689,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="uncertainty file (default scenarios/uncertainty-default.toml)")
     _add_cluster(p)
     _add_limits(p, 600.0, "each run")
+    _add_force(p, "a run", csv=False)
     p.add_argument("--stop-time", type=POSITIVE, help="end time of every run (default: the scenario's)")
     p.add_argument("--dry-run", action="store_true",
                    help="check the scenario, the uncertainty file and the FMUs, show what the draws span, run nothing")
@@ -773,6 +716,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="override a parameter of one FMU in every trial (repeatable), e.g. controller.AV0=0")
     _add_cluster(p)
     _add_limits(p, 600.0, "each trial")
+    _add_force(p, "a trial", csv=False)
     p.add_argument("--out", help="output directory (default results/margins-SCENARIO-CONTROLLER)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     _add_build_dir(p)

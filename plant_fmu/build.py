@@ -207,6 +207,18 @@ def inputs_digest() -> str:
     return h.hexdigest()
 
 
+def describe_built(out_dir: Path | str = DEFAULT_OUT) -> list[dict]:
+    """What `build` made in out_dir: each FMU's file, FMI version, platforms it carries and sha256."""
+    out = []
+    for version, name in [item for model in NATIVE_MODELS for item in model.fmu_names.items()]:
+        fmu = Path(out_dir) / name
+        with zipfile.ZipFile(fmu) as z:
+            binaries = sorted({n.split("/")[1] for n in z.namelist() if n.startswith("binaries/") and n.count("/") > 1})
+        out.append({"file": fmu, "fmi_version": f"{version}.0", "platforms": binaries,
+                    "sha256": hashlib.sha256(fmu.read_bytes()).hexdigest()})
+    return out
+
+
 def build(out_dir: Path | str = DEFAULT_OUT, platforms: list[str] | None = None) -> Path:
     """Build the native FMUs into out_dir, each as FMI 2.0 and FMI 3.0: the plant (trimmed defaults) and the
     reference generator. Returns the FMI 2.0 plant's path.

@@ -83,10 +83,11 @@ COMPARED = ["plant.V", "plant.h", "plant.gamma", "plant.theta", "plant.Q", "plan
             "reference.V_ref", "reference.h_ref", "controller.Phi", "controller.delta_e"]
 
 
-@pytest.mark.parametrize("controller", ["lqr", "sacd"])
+@pytest.mark.parametrize("controller", ["lqr", "sacd", "sacd-improved"])
 def test_ecos_runs_the_exported_ssp_to_the_bits_of_our_jacobi_run(controller, build_dir, tmp_path):
     """small-step over 20 s, exported by the command line and run by ecos as it comes: no parameter set named,
-    the step ecos is told (its API takes it), the scheme ecos has (Jacobi)."""
+    the step ecos is told (its API takes it), the scheme ecos has (Jacobi). sacd-improved sets the controller's
+    String parameter variant away from its default: the package carries it in the FMU copy alone (no binding)."""
     seconds = 20.0
     ssp = tmp_path / "small.ssp"
     out = subprocess.run([sys.executable, "-m", "cosim.cli", "export-ssp", "--scenario", "small-step",

@@ -14,10 +14,14 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
+from fmpy.ssp.ssd import read_ssd
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller.start_values import START_VALUES_FILE, format_start_values, parse_start_values
+from cosim.config import catalog
+from cosim.config.scenario import PROJECT_SCENARIOS, is_scenario
+from cosim.engine.master import ConfigError, type_of
 from cosim.jobs.run import prepare
 from cosim.jobs.ssp import README, bound_copy, export_ssp
 from plant_fmu.fmi2_ctypes import LogCapture
@@ -63,15 +67,15 @@ def test_the_package_says_that_other_tools_run_jacobi_and_how_to_compare(exporte
 
 
 def test_every_parameter_is_bound_in_the_ssd_and_in_the_fmu_copy_that_takes_it(exported):
-    """Inline in the ParameterBindings (OMSimulator, libcosim) and, for this project's FMUs, in the copy itself:
-    its modelDescription's start values and the start-values file its binary reads."""
+    """Inline in the ParameterBindings (OMSimulator, libcosim), a String's excepted, and, for this project's FMUs,
+    in the copy itself: its modelDescription's start values and the start-values file its binary reads."""
     _, master, ssp = exported
     with zipfile.ZipFile(ssp) as z:
         root = ET.fromstring(z.read("SystemStructure.ssd"))
         for comp in master.system.components:
             element = root.find(f"ssd:System/ssd:Elements/ssd:Component[@name='{comp.name}']", NS)
             inline = {p.get("name"): p[0].get("value") for p in element.iterfind(".//ssv:Parameter", NS)}
-            assert set(inline) == set(comp.parameters), comp.name
+            assert set(inline) == {k for k, v in comp.parameters.items() if not isinstance(v, str)}, comp.name
             if not comp.parameters:
                 continue
             with zipfile.ZipFile(io.BytesIO(z.read(element.get("source")))) as fmu:
@@ -82,6 +86,82 @@ def test_every_parameter_is_bound_in_the_ssd_and_in_the_fmu_copy_that_takes_it(e
             for name, value in comp.parameters.items():
                 assert starts[name] == (repr(float(value)) if isinstance(value, float) else str(value)), name
     assert master.fmus["controller"].parameters.get("variant") == "improved"  # a String too
+
+
+SCENARIOS = sorted(f.stem for f in PROJECT_SCENARIOS.glob("*.toml") if is_scenario(f))
+
+
+@pytest.mark.parametrize("controller", list(catalog.CONTROLLERS))
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_no_binding_of_an_exported_scenario_system_is_a_string_and_each_has_its_variables_type(
+        scenario, controller, build_dir, tmp_path):
+    """OMSimulator 3.0 fails on a String binding (its capi hands ctypes a str): a String value goes only into the
+    FMU copy's start values; every binding is Real, Integer or Boolean, the type the FMU declares."""
+    sc, master = prepare(scenario, controller=controller, build_dir=build_dir)
+    ssp = export_ssp(master, tmp_path / "x.ssp", sc.name, sc.start_time, sc.stop_time, sc.step)
+    strings = 0
+    with zipfile.ZipFile(ssp) as z:
+        root = ET.fromstring(z.read("SystemStructure.ssd"))
+        assert root.find(".//ssv:String", NS) is None and root.find(".//ssc:String", NS) is None
+        for comp in master.system.components:
+            element = root.find(f"ssd:System/ssd:Elements/ssd:Component[@name='{comp.name}']", NS)
+            declared = master.fmus[comp.name].vars
+            for p in element.iterfind(".//ssv:Parameter", NS):
+                kind = p[0].tag.removeprefix("{%s}" % NS["ssv"])
+                assert kind in ("Real", "Integer", "Boolean") and kind == type_of(declared[p.get("name")]), \
+                    (comp.name, p.get("name"), kind)
+            text = {k: v for k, v in comp.parameters.items() if isinstance(v, str)}
+            if text:
+                with zipfile.ZipFile(io.BytesIO(z.read(element.get("source")))) as fmu:
+                    bound = parse_start_values(fmu.read(f"resources/{START_VALUES_FILE}").decode())
+                    starts = {v.get("name"): v[0].get("start")
+                              for v in ET.fromstring(fmu.read("modelDescription.xml")).find("ModelVariables")}
+                assert all(bound[k] == v and starts[k] == v for k, v in text.items()), comp.name
+                strings += len(text)
+    assert strings == (1 if controller.startswith("sacd") else 0)  # the SACD controller's variant
+    assert sorted(c.name for c in read_ssd(str(ssp)).system.elements) == sorted(master.fmus)  # SSP 1.0 schema
+
+
+def test_the_string_value_reaches_the_fmu_from_its_copy_alone(exported, tmp_path):
+    """The SACD controller's copy in the package, instantiated by FMPy with nothing set, is the 'improved' one."""
+    with zipfile.ZipFile(exported[2]) as z:
+        (tmp_path / "c.fmu").write_bytes(z.read("resources/SacdController.fmu"))
+    md = read_model_description(str(tmp_path / "c.fmu"))
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(tmp_path / "c.fmu"), tmp_path / "c"),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")
+    s.instantiate()
+    try:
+        vr = next(v.valueReference for v in md.modelVariables if v.name == "variant")
+        assert s.getString([vr]) == [b"improved"]
+    finally:
+        s.freeInstance()
+
+
+def test_a_string_value_for_an_fmu_not_ours_is_refused_in_one_line(build_dir, tmp_path):
+    """Another tool's FMU (here the SACD controller as another generationTool would have written it) takes no start
+    values from the export, and no binding may carry a String: the export says so rather than drop the value."""
+    other = tmp_path / "OtherController.fmu"
+    with zipfile.ZipFile(build_dir / "SacdController.fmu") as src, zipfile.ZipFile(other, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(rb'generationTool="[^"]*"', b'generationTool="PythonFMU 0.7.0"', data)
+            dst.writestr(item, data)
+    sc, master = prepare("small-step", controller=str(other), build_dir=build_dir,
+                         overrides={"controller": {"variant": "improved"}})
+    with pytest.raises(ConfigError) as refused:
+        export_ssp(master, tmp_path / "x.ssp", sc.name, sc.start_time, sc.stop_time, sc.step)
+    message = str(refused.value)
+    assert "\n" not in message and "'controller.variant' is a String" in message
+    assert "OtherController.fmu is not an FMU of hfv-cosim" in message
+    assert not (tmp_path / "x.ssp").exists()
+    # Without the String it exports: the foreign copy is packed as it is, its values in the bindings.
+    sc, master = prepare("small-step", controller=str(other), build_dir=build_dir,
+                         overrides={"controller": {"kh1": 3.5}})
+    ssp = export_ssp(master, tmp_path / "y.ssp", sc.name, sc.start_time, sc.stop_time, sc.step)
+    with zipfile.ZipFile(ssp) as z:
+        assert z.read("resources/OtherController.fmu") == other.read_bytes()
+        assert "COMPONENT-parameters" in z.read(README).decode()
 
 
 @settings(max_examples=200, deadline=None)

@@ -220,6 +220,17 @@ def scenario_dirs() -> list[Path]:
     return [Path.cwd() / "scenarios", PROJECT_SCENARIOS]
 
 
+def listed_scenarios() -> list[tuple[str, Path]]:
+    """(name, file) of every scenario a name finds, in lookup order: ./scenarios first, then the bundled ones
+    (a name found in both is the first one's)."""
+    found: dict[str, Path] = {}
+    for d in scenario_dirs():
+        for f in sorted(d.glob("*.toml")) if d.is_dir() else []:
+            if f.stem not in found and is_scenario(f):
+                found[f.stem] = f
+    return list(found.items())
+
+
 def is_scenario(path: Path) -> bool:
     """Whether a TOML file is a scenario (it names a system), not a system or uncertainty file."""
     try:

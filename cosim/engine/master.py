@@ -42,6 +42,7 @@ from plant_fmu import fmi2_ctypes, fmi3_ctypes
 from plant_fmu.fmi3_ctypes import bind as fmi3_bind
 
 from .beacon import ENDING, HANDED, INITIALIZING, ROWS, STEPPING, Beacon
+from .errors import ConfigError  # raised here, and imported from here by the jobs
 from . import python_faults
 from .fmu_library import release_python_state, remove_unpacked, unload
 from .interrupt import Interrupt
@@ -54,10 +55,6 @@ CHUNK_SECONDS = 0.25  # about how long a chunk lasts (at most CHUNK steps): flus
 CHECK_SECONDS = 0.1  # how often, between chunks, the values produced are looked at for NaN and infinities
 
 SCHEMES = ("gauss-seidel", "jacobi")
-
-
-class ConfigError(ValueError):
-    """The system, a scenario or an FMU does not fit: names the file, FMU and variable at fault."""
 
 
 @dataclass
@@ -113,6 +110,7 @@ class RunResult:
     kept_every: int = 1
     timing: StepTimes | None = None  # every FMU's call durations, and a paced run's frames (timing.py)
     fault: dict | None = None  # a run that ended in a Discard or an Error: which FMU, which call, when and why
+    units: dict[str, str] = field(default_factory=dict)  # 'fmu.var' -> its unit ('': none declared), as `names`
 
     def series(self, name: str) -> np.ndarray:
         """One recorded variable ('fmu.var') as an array over `time`."""
@@ -156,6 +154,12 @@ CALL_NAMES = {
 def type_of(v) -> str:
     """A model variable's type in FMI 2.0 terms (Real, Integer, Boolean, String), whatever its FMI version."""
     return _FMI2_TYPE.get(v.type, v.type)
+
+
+def unit_of(v) -> str:
+    """A model variable's unit as its model description declares it (FMI 2.0 Real, FMI 3.0 Float64): its own
+    `unit`, else its declared type's, else ''."""
+    return v.unit or (v.declaredType.unit if v.declaredType is not None else None) or ""
 
 
 def interface_problem(md) -> str | None:
@@ -389,6 +393,11 @@ class Master:
         self.fault: dict | None = None  # the last run's Discard or Error (RunResult.fault)
         self.check_finite = True  # look for values that are not finite between chunks (a benchmark turns it off)
         self.check_seconds = 0.0  # what those looks cost in the last run
+
+    def record_units(self) -> dict[str, str]:
+        """The unit of every recorded variable ('fmu.var' -> unit or ''), from the model descriptions read, in
+        the order of the recorded columns (that of a run's names once it has made its plan)."""
+        return {f"{c}.{v}": unit_of(self.fmus[c].vars[v]) for c, v in self.record}
 
     def _declare_calls(self) -> list[tuple[str, str]]:
         """The (FMU, FMI call) pairs the beacon's codes stand for; gives each FMU its codes."""
@@ -636,7 +645,7 @@ class Master:
                          start_time=start_time, end_time=end_time, stop_time=stop_time, step=step,
                          scheme=scheme, wall_time=time.perf_counter() - wall0, loop_time=loop_time, log=plan.log,
                          recorded=keeper.seen, kept_every=keeper.stride, timing=measured,
-                         fault=self.fault if status in ("discard", "error") else None)
+                         fault=self.fault if status in ("discard", "error") else None, units=self.record_units())
 
     @contextmanager
     def session(self, start_time: float, stop_time: float, interrupt: Interrupt | None = None,

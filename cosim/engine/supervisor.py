@@ -23,6 +23,9 @@ says how and where, in one line, and the caller keeps everything that was writte
 While no communication point completes for `STALL_SECONDS`, `on_stall` is told where the run
 is, again after twice as long, and so on.
 
+A forked child's step timing lives in shared memory too (a `TimingBoard`, cosim/engine/timing.py):
+when the child dies, `Outcome.timing` holds the timing of every step it completed.
+
 The child writes Python's own traceback (faulthandler) into the supervision folder when
 it crashes, or when the parent asks before stopping it, so the one line can also name
 the innermost Python frame (the line of a Python FMU's `do_step` that crashed or loops).
@@ -54,6 +57,7 @@ from typing import Any, Callable
 
 from .beacon import BEACON_FILE, DELIVERED, STEPPING, Beacon, Reading
 from .interrupt import STOP_SIGNALS, Interrupt
+from .timing import StepTimes, TimingBoard
 
 DIED = ("crashed", "timeout", "out of memory", "terminated")  # the statuses of a process that did not end by itself
 DEFAULT_MAX_MEMORY_MB = 4096.0  # resident memory a simulation process may use unless told otherwise
@@ -130,6 +134,9 @@ class Outcome:
     value: Any = None
     ending: Ending | None = None
     peak_memory_mb: float = math.nan
+    # A forked child that died without delivering: the step timing of every step it completed (None if it timed
+    # none, or was started as a new program).
+    timing: StepTimes | None = None
 
 
 class ChildFailed(Exception):
@@ -167,7 +174,7 @@ def child_setup(folder: Path, parent: int | None = None) -> None:
     """In a supervised child: die with the parent, be the first victim of the OOM killer, unpack FMUs into
     `folder` (removed with it, whatever becomes of this process), and write Python's traceback into `folder` on
     a crash or when the parent sends SIGUSR1."""
-    _die_with(parent if parent is not None else os.getppid())
+    die_with(parent if parent is not None else os.getppid())
     (folder / "fmus").mkdir(exist_ok=True)
     tempfile.tempdir = str(folder / "fmus")
     try:
@@ -188,10 +195,10 @@ def die_with_parent_from_env() -> None:
     child, when the environment names the parent (the variable is then removed, for this process's own children)."""
     parent = os.environ.pop(PARENT_ENV, "")
     if parent.isdigit():
-        _die_with(int(parent))
+        die_with(int(parent))
 
 
-def _die_with(parent: int) -> None:
+def die_with(parent: int) -> None:
     """Linux: the kernel sends SIGKILL to this process when its parent dies (a parent killed with SIGKILL included)."""
     try:
         libc = ctypes.CDLL(None, use_errno=True)
@@ -208,13 +215,17 @@ class Supervised:
 
     def __init__(self, limits: Limits = Limits(), interrupt: Interrupt | None = None,
                  progress: Callable[[float], None] | None = None, what: str = "the simulation process",
-                 columns: int = 0, on_stall: Callable[[str], None] | None = None):
+                 columns: int = 0, on_stall: Callable[[str], None] | None = None,
+                 timeline: tuple[float, float] | None = None):
         """progress: called with the simulated time of every poll once the child steps; columns: the recorded
         columns, so that the beacon holds a block of rows that wide; on_stall: called with one line when no
-        communication point has completed for STALL_SECONDS (then 2x, 4x, ... as long)."""
+        communication point has completed for STALL_SECONDS (then 2x, 4x, ... as long); timeline: the run's
+        (start time, step), for the times in the step timing of a child that died before its first fold."""
         self.limits, self.interrupt, self.progress, self.what = limits, interrupt, progress, what
         self.on_stall = on_stall
         self.columns = columns
+        self.timeline = timeline
+        self.timing: TimingBoard | None = None
         sweep_stale()
         self.folder = Path(tempfile.mkdtemp(prefix=f"{FOLDER_PREFIX}{os.getpid()}-"))
         self.pid: int | None = None
@@ -232,6 +243,7 @@ class Supervised:
         passes it on), a fresh SIGINT flag, and unpacks FMUs into the supervision folder.
         """
         self.beacon = Beacon.shared(self.columns)
+        self.timing = TimingBoard.shared()
         parent = os.getpid()
         sys.stdout.flush()
         sys.stderr.flush()
@@ -250,6 +262,7 @@ class Supervised:
                     for sig in OUTSIDE_SIGNALS:  # the parent's handlers are not this process's: from outside, end it
                         signal.signal(sig, signal.SIG_DFL)
                     child_setup(self.folder, parent)
+                    self.timing.attach()  # the run's step timing survives this process
                     code = self._deliver(work)
                 finally:
                     _flush_c_stdio()  # what a native FMU printed, before _exit drops it
@@ -451,6 +464,8 @@ class Supervised:
             e.traceback = _tail(self.folder / TRACEBACK)
             if stopping is None:  # a crash: its own dump, the last in the file
                 e.python_frame = innermost_frame(e.traceback)
+            if outcome.value is None and self.timing is not None:
+                outcome.timing = self.timing.recover(*(self.timeline or (None, None)))
         return outcome
 
     def _grew(self, growth: dict[int, float]) -> str:
@@ -532,6 +547,9 @@ class Supervised:
         if self.beacon is not None:
             self.beacon.close()
             self.beacon = None
+        if self.timing is not None:
+            self.timing.close()
+            self.timing = None
         shutil.rmtree(self.folder, ignore_errors=True)
 
     def __enter__(self) -> "Supervised":

@@ -14,11 +14,18 @@ After every chunk they are folded into:
 - the exact minimum and maximum, and the communication point where the maximum happened;
 - an envelope for figures: the largest and the mean value of every ENVELOPE steps (at most
   ENVELOPE_CAP values: in a longer run neighbouring blocks merge), so that memory is bounded too.
+
+In a supervised child (cosim/engine/supervisor.py) the chunk buffers and, after every fold, a copy
+of the folded state live in a `TimingBoard`, shared memory the supervising process reads when the
+child dies: a run whose process crashed, was killed or timed out still reports the timing of every
+step it completed (`TimingBoard.recover`), the steps of the chunk in progress included.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import mmap
 from typing import Protocol
 
 import numpy as np
@@ -123,10 +130,12 @@ class StepTimes:
     """Every FMU's channels (and a paced run's frames), and the chunk buffers the macro-step loop writes into."""
 
     def __init__(self, fmu_names: list[str], realtime: float | None = None, series: SeriesSink | None = None,
-                 last: tuple[int, float] | None = None):
+                 last: tuple[int, float] | None = None, publish: bool = True):
         """fmu_names: in the plan's order; realtime: the pacing factor of a paced run (None: not paced);
         series: where every step's durations go, if anywhere; last: the index and length of the run's last
-        step (shorter than the others when the stop time is no multiple of the step), for its period."""
+        step (shorter than the others when the stop time is no multiple of the step), for its period;
+        publish: in a process attached to a TimingBoard (a supervised child), keep the chunks there and
+        publish every fold to it (False: a scratch copy, or one rebuilt from a board)."""
         self.fmus = list(fmu_names)
         self.last = last
         self.realtime = realtime  # the pacing factor, or None
@@ -140,11 +149,13 @@ class StepTimes:
         if realtime is not None:
             self.lateness = Channel(self, len(keys) - 1)
             keys += [("frame", "end_late"), ("frame", "cpu")]
+        self.rows = {key: i for i, key in enumerate(keys)}
+        board = _attached if publish else None
+        self._board = board if board is not None and board.claim(self, len(keys)) else None
         # One row per key, in that order: what the loop's stores address. Two chunks: while one is folded
         # (a paced run folds in the wait before a frame), the loop writes the other.
-        self.buffer = np.zeros((len(keys), 2 * CHUNK), dtype=np.int64)
+        self.buffer = self._board.chunks if self._board else np.zeros((len(keys), 2 * CHUNK), dtype=np.int64)
         self.waiting: list | None = None  # a chunk to fold: [n, k_first, t0, step, half, its next histogram row]
-        self.rows = {key: i for i, key in enumerate(keys)}
         nbins, r = len(EDGES_NS) + 1, self.histogrammed
         self.counts = np.zeros((r, nbins), dtype=np.int64)
         self.n = 0
@@ -172,6 +183,13 @@ class StepTimes:
         self._run = 0  # consecutive overruns up to the last frame folded
         self.worst_over_ns = -math.inf
         self.worst_over_at = math.nan
+        self._t0 = self._step = math.nan  # the communication points' start and step, from the first fold on
+        if self._board is not None:
+            self._board.publish(self, None, (0, 0))
+
+    def __getstate__(self) -> dict:
+        """Pickled (a supervised child's result, handed back): without its board, which is this process's."""
+        return {**self.__dict__, "_board": None}
 
     def row(self, key: tuple[str, str]) -> memoryview:
         """The chunk row of one key, as a memoryview the loop stores into (cheaper than numpy's setitem)."""
@@ -180,7 +198,7 @@ class StepTimes:
     def warm(self) -> None:
         """Fold a chunk of zeros into a scratch copy: numpy's first calls are dear, and the first fold of a
         paced run is done in the wait before a frame."""
-        StepTimes(self.fmus, self.realtime).fold(CHUNK, 0, 0.0, 1.0)
+        StepTimes(self.fmus, self.realtime, publish=False).fold(CHUNK, 0, 0.0, 1.0)
 
     def later(self, n: int, k_first: int, t0: float, step: float, half: int) -> None:
         """Fold this chunk later (`fold_waiting`), what is left of the one before it now; and write the
@@ -188,6 +206,9 @@ class StepTimes:
         self.fold_waiting()
         if n > 0:
             self.waiting = [n, k_first, t0, step, half, 0]  # ..., the next histogram row to fold
+            if self._board is not None:
+                self._t0, self._step = t0, step
+                self._board.publish(self, (k_first, half, n), (k_first + n, 1 - half))
         if self.series is not None and self.unwritten() > CHUNK:
             self.write_series()
 
@@ -251,6 +272,10 @@ class StepTimes:
             self._unwritten.append((t0 + (k_first + np.arange(n)) * step, self.buffer[:, cols].T / 1e3))
             if self.realtime is None:
                 self.write_series()
+        if self._board is not None:  # the folded state, then this half made ready for the chunk after next
+            self._t0, self._step = t0, step
+            self._board.publish(self, None, (k_first + n, 1 - half))
+            self.buffer[:, half * CHUNK:(half + 1) * CHUNK] = UNWRITTEN
 
     def _add_envelope(self, data: np.ndarray, k_first: int, t0: float, step: float) -> None:
         """Blocks of env_block steps, aligned on multiples of it from the first step (chunks start on multiples
@@ -338,6 +363,15 @@ class StepTimes:
         """{fmu: {'doStep': {...}, 'set/get': {...}}} for metrics.json's step_timing."""
         return {f: {c: self.channels[(f, c)].summary() for c in CHANNELS} for f in self.fmus}
 
+    def coverage(self, t0: float, step: float, stop_time: float) -> dict:
+        """What the timing covers, for metrics.json beside step_timing: `step_timing_partial`, whether it holds
+        fewer steps than the run was to make (the run died or ended before its stop time; None for a StepTimes
+        that was not told the run's length), and `step_timing_to`, the communication point its steps reach."""
+        if self.last is None:
+            return {"step_timing_partial": None, "step_timing_to": t0 + self.n * step}
+        partial = self.n < self.last[0] + 1
+        return {"step_timing_partial": partial, "step_timing_to": t0 + self.n * step if partial else stop_time}
+
     def realtime_summary(self, wall_s: float, sim_s: float, finished: bool = True) -> dict:
         """A paced run's frames for metrics.json: lateness, overruns, and wall time against simulated time (its
         error only for a run that finished: one that stopped early did not wait out its last frame)."""
@@ -356,3 +390,153 @@ class StepTimes:
     def column_names(self) -> list[str]:
         """The recorded series' columns (µs), in the buffer's row order."""
         return [f"{a}.{b}_us" for a, b in self.rows]
+
+
+# -- a supervised child's timing, kept where its supervisor can read it after a death -------------------------
+
+UNWRITTEN = -1  # a chunk entry no step has stored yet (durations are >= 0)
+BOARD_FMUS = 64  # FMUs a board holds at most (a run with more still times its steps, but not through a death)
+BOARD_KEYS = 2 * BOARD_FMUS + 3  # their two channels each and a paced run's three frame rows
+_MAGIC = 0x6866762D746D6731  # "hfv-tmg1"
+_NAMES_AT, _CHUNKS_AT = 256, 1 << 14  # bytes: the JSON of the FMU names and the pacing; the chunk rows
+# Header slots (int64, floats as float64 in the same slots): magic, claimed, generation (-1: nothing published),
+# keys, histogrammed rows, the names' JSON length.
+_H_MAGIC, _H_CLAIMED, _H_GENERATION, _H_KEYS, _H_ROWS, _H_NAMES = range(6)
+# A snapshot's scalars (int64 slots; the floats stored as float64 in theirs), then its arrays.
+_S_N, _S_FRAMES, _S_OVERRUNS, _S_OVER_BUDGET, _S_LONGEST, _S_RUN, _S_WAIT_K, _S_WAIT_HALF, _S_WAIT_N, \
+    _S_OPEN_K, _S_OPEN_HALF = range(11)
+_S_WORST_NS, _S_WORST_AT, _S_T0, _S_STEP = range(11, 15)
+_SCALARS = 16
+_attached: "TimingBoard | None" = None  # the board of this process (a supervised child), if any
+
+
+class TimingBoard:
+    """Shared memory holding a supervised child's step timing, readable by its supervisor after the child died.
+
+    Made by the supervisor before it forks (`shared`); the child `attach`es it, and a StepTimes made there
+    from then on (the run's; a later one would take it over) `claim`s it: its chunk buffers are the
+    board's rows (the macro-step loop stores every step's durations straight into them), and after every
+    fold it publishes a copy of
+    its folded state (histograms, extremes, counts: a few kB per FMU, alternately into one of two
+    snapshots, the generation switched last, so a death in the middle of a copy leaves the one before it
+    whole). Entries no step has stored yet hold UNWRITTEN, so `recover` can tell the steps of the chunk in
+    progress that completed from those that did not. What is not kept: the envelope of the figure.
+    """
+
+    def __init__(self, buffer: mmap.mmap):
+        self.buffer = buffer
+        self.slots = np.frombuffer(buffer, np.int64, count=_NAMES_AT // 8)
+        self.reals = self.slots.view(np.float64)
+        self.chunks: np.ndarray | None = None  # in the child, once claimed: the chunk rows
+        self._snaps: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []  # (once claimed) both snapshots
+
+    @staticmethod
+    def _size(keys: int, rows: int) -> tuple[int, int]:
+        """(bytes of one snapshot, the first byte of the snapshots) of a board of `keys` keys, `rows` histogrammed."""
+        nbins = len(EDGES_NS) + 1
+        return 8 * (_SCALARS + rows * (nbins + 3)), _CHUNKS_AT + 8 * keys * 2 * CHUNK
+
+    @classmethod
+    def shared(cls) -> "TimingBoard":
+        """Anonymous shared memory for up to BOARD_FMUS FMUs (a child forked after this sees the same bytes; the
+        pages no run touches are never allocated)."""
+        snap, at = cls._size(BOARD_KEYS, BOARD_KEYS)
+        board = cls(mmap.mmap(-1, -(-(at + 2 * snap) // mmap.PAGESIZE) * mmap.PAGESIZE))
+        board.slots[_H_MAGIC], board.slots[_H_CLAIMED], board.slots[_H_GENERATION] = _MAGIC, 0, -1
+        return board
+
+    def attach(self) -> None:
+        """In the child: the StepTimes made in this process from now on publish here."""
+        global _attached
+        _attached = self
+
+    def claim(self, times: "StepTimes", keys: int) -> bool:
+        """Become `times`'s board: its chunk rows (all UNWRITTEN), its names. False if it does not fit."""
+        names = json.dumps({"fmus": times.fmus, "realtime": times.realtime, "last": times.last}).encode()
+        if keys > BOARD_KEYS or _NAMES_AT + len(names) > _CHUNKS_AT:
+            return False
+        self.slots[_H_CLAIMED], self.slots[_H_GENERATION] = 0, -1
+        self.buffer[_NAMES_AT:_NAMES_AT + len(names)] = names
+        self.slots[_H_KEYS], self.slots[_H_ROWS], self.slots[_H_NAMES] = keys, times.histogrammed, len(names)
+        self.chunks = np.frombuffer(self.buffer, np.int64, count=keys * 2 * CHUNK,
+                                    offset=_CHUNKS_AT).reshape(keys, 2 * CHUNK)
+        self.chunks[:] = UNWRITTEN
+        self._snaps = [(scalars, scalars.view(np.float64), counts, extremes)
+                       for scalars, counts, extremes in (self._snapshot(i, keys, times.histogrammed) for i in (0, 1))]
+        self.slots[_H_CLAIMED] = 1
+        return True
+
+    def _snapshot(self, index: int, keys: int, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Snapshot `index` (0 or 1): its scalars (int64 with a float64 view of the same slots), its counts
+        (rows x bins) and its extremes (3 x rows: lo, hi, and hi_at as float64 bits)."""
+        snap, at = self._size(keys, rows)
+        nbins = len(EDGES_NS) + 1
+        base = at + index * snap
+        scalars = np.frombuffer(self.buffer, np.int64, count=_SCALARS, offset=base)
+        counts = np.frombuffer(self.buffer, np.int64, count=rows * nbins, offset=base + 8 * _SCALARS)
+        extremes = np.frombuffer(self.buffer, np.int64, count=3 * rows, offset=base + 8 * (_SCALARS + rows * nbins))
+        return scalars, counts.reshape(rows, nbins), extremes.reshape(3, rows)
+
+    def publish(self, times: "StepTimes", waiting: tuple[int, int, int] | None, open_chunk: tuple[int, int]) -> None:
+        """Copy `times`'s folded state into the snapshot not in use, then make it the one in use. waiting: the
+        chunk a paced run folds later (its first step, half, steps); open_chunk: (first step, half) of the
+        chunk whose entries the loop writes now."""
+        generation = int(self.slots[_H_GENERATION]) + 1
+        scalars, reals, counts, extremes = self._snaps[generation % 2]
+        wait_k, wait_half, wait_n = waiting or (0, 0, 0)
+        scalars[:_S_WORST_NS] = (times.n, times.frames, times.overruns, times.over_budget, times.longest_overruns,
+                                 times._run, wait_k, wait_half, wait_n, *open_chunk)
+        reals[_S_WORST_NS:_S_STEP + 1] = (times.worst_over_ns, times.worst_over_at, times._t0, times._step)
+        counts[:] = times.counts
+        extremes[0], extremes[1] = times.lo, times.hi
+        extremes[2] = times.hi_at.view(np.int64)
+        self.slots[_H_GENERATION] = generation
+
+    def recover(self, t0: float | None = None, step: float | None = None) -> "StepTimes | None":
+        """In the supervisor, once the child is gone: its StepTimes as of its last completed step (a copy; None if
+        no run claimed the board). The chunk a paced run had not folded yet and the completed steps of the chunk
+        in progress are folded in. t0, step: the run's start and communication step, for the times of the steps
+        of a death before the first fold (after it the board has them)."""
+        if self.slots[_H_MAGIC] != _MAGIC or self.slots[_H_CLAIMED] != 1 or self.slots[_H_GENERATION] < 0:
+            return None
+        keys, rows = int(self.slots[_H_KEYS]), int(self.slots[_H_ROWS])
+        about = json.loads(bytes(self.buffer[_NAMES_AT:_NAMES_AT + int(self.slots[_H_NAMES])]))
+        last = tuple(about["last"]) if about["last"] is not None else None
+        times = StepTimes(about["fmus"], about["realtime"], None, last, publish=False)
+        if (times.buffer.shape[0], times.histogrammed) != (keys, rows):
+            return None  # not what a StepTimes of these FMUs is: a board written by something else
+        scalars, counts, extremes = (a.copy() for a in self._snapshot(int(self.slots[_H_GENERATION]) % 2, keys, rows))
+        reals = scalars.view(np.float64)
+        (times.n, times.frames, times.overruns, times.over_budget, times.longest_overruns, times._run, wait_k,
+         wait_half, wait_n, open_k, open_half) = (int(x) for x in scalars[:_S_WORST_NS])
+        times.worst_over_ns, times.worst_over_at, times._t0, times._step = (float(x) for x in
+                                                                            reals[_S_WORST_NS:_S_STEP + 1])
+        times.counts[:], times.lo[:], times.hi[:] = counts, extremes[0], extremes[1]
+        times.hi_at[:] = extremes[2].view(np.float64)
+        times.buffer[:] = np.frombuffer(self.buffer, np.int64, count=keys * 2 * CHUNK,
+                                        offset=_CHUNKS_AT).reshape(keys, 2 * CHUNK)
+        t0 = times._t0 if math.isfinite(times._t0) else (math.nan if t0 is None else t0)
+        step = times._step if math.isfinite(times._step) else (math.nan if step is None else step)
+        if wait_n > 0:
+            times.fold(wait_n, wait_k, t0, step, wait_half)
+        # The chunk in progress: its leading entries that every FMU's rows (and a paced frame's CPU time, stored
+        # last) hold. A step whose stores the death cut short is left out, as is the one in progress.
+        checked = [times.rows[(f, c)] for f in times.fmus for c in CHANNELS]
+        if times.realtime is not None:
+            checked.append(times.rows[("frame", "cpu")])
+        entries = times.buffer[checked, open_half * CHUNK:(open_half + 1) * CHUNK]
+        stored = np.all(entries >= 0, axis=0)
+        done = int(np.argmin(stored)) if not stored.all() else CHUNK
+        if done > 0:
+            times.fold(done, open_k, t0, step, open_half)
+        times._t0, times._step = t0, step
+        return times
+
+    def close(self) -> None:
+        """Release the shared memory (in the supervisor)."""
+        del self.slots, self.reals
+        self.chunks, self._snaps = None, []
+        try:
+            self.buffer.close()
+        except BufferError:  # an array still points into it: it goes with the array
+            pass

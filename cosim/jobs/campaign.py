@@ -32,6 +32,7 @@ from ..config.scenario import load_scenario, to_system
 from ..config.uncertainty import load_uncertainty
 from ..engine.interrupt import INTERRUPT, Interrupt
 from ..engine.master import ConfigError, Master
+from . import run_size
 from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, FOLDER_PREFIX, Limits, run_command
 from ..reporting.results import atomic_file, probe_outputs, write_json
 
@@ -335,7 +336,8 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
                  seed: int = 0, workers: int = 2, scheduler: str | None = None, timeout: float = 600.0,
                  stop_time: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
                  progress=None, interrupt: Interrupt = INTERRUPT, dry_run: bool = False,
-                 security: Security | None = None, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB) -> dict:
+                 security: Security | None = None, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
+                 force: bool = False) -> dict:
     """Run (or resume) the campaign into out_dir and return its summary.
 
     security: a `distributed.security.Security` (see `tls_security`) for a tls:// scheduler
@@ -343,6 +345,10 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
 
     dry_run: check everything and draw the parameter sets, run nothing, write nothing;
     returns the ranges drawn.
+
+    force: go ahead even if each run would make more than run_size.MAX_STEPS communication steps
+    (cosim/jobs/run_size.py; a campaign run writes no result.csv, so only its steps count); refused otherwise,
+    dry run or not, before anything runs.
 
     Ctrl-C stops collecting: the finished runs are in runs.jsonl and the summary, the
     others are cancelled and run when the same command is given again.
@@ -363,6 +369,8 @@ def run_campaign(scenario: str, controller: str, samples: int, uncertainty: str,
     system = to_system(sc, catalog.resolver(controller, build_dir), catalog.implied_parameters(controller))
     interrupt.check("while building the FMUs")
     master = Master(system)  # checks the system before anything is sent anywhere
+    run_size.check_scenario(sc, master, force, stop_time=stop_time, source=str(sc.path), csv=False,
+                            what="each campaign run")
     parameters = {name: {v.name: v for v in f.md.modelVariables if v.causality == "parameter"}
                   for name, f in master.fmus.items()}
     expanded = unc.expand(parameters)

@@ -31,6 +31,7 @@ from ..engine.interrupt import INTERRUPT, Interrupt, signal_label
 from ..engine.master import ConfigError
 from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB
 from ..reporting.results import atomic_file, probe_outputs
+from . import run_size
 from .isolation import run_child
 from .run import prepare
 
@@ -97,9 +98,11 @@ def _run_one(label: str, controller: str, scenario: str, out_dir: Path, extra: l
 def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: float | None = None,
             scheme: str | None = None, stop_time: float | None = None, jobs: int = 1,
             timeout: float | None = None, build_dir: Path | str = catalog.DEFAULT_BUILD_DIR,
-            progress=None, interrupt: Interrupt = INTERRUPT, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB
-            ) -> list[Entry]:
-    """Run every controller on the scenario in its own process and write the comparison into out_dir.
+            progress=None, interrupt: Interrupt = INTERRUPT, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
+            figures: bool = True, force: bool = False) -> list[Entry]:
+    """Run every controller on the scenario in its own process and write the comparison into out_dir
+    (figures: the overlay figures too). A controller's run too big to be meant (cosim/jobs/run_size.py) stops the
+    compare before any run, unless `force`.
 
     Ctrl-C stops the running children at their next communication point, starts no more,
     and tables what there is (the unfinished rows as interrupted).
@@ -118,6 +121,8 @@ def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: fl
                         ("--max-memory", max_memory_mb)):
         if value is not None:
             extra += [flag, str(value)]
+    if force:
+        extra.append("--force")
     taken: set[str] = set()
     plan = [(_label(c, taken), c) for c in controllers]
     build_dir = str(build_dir)
@@ -125,8 +130,9 @@ def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: fl
     # `run` checks it, so that an FMU it would refuse stops the compare before any run (the files first: no build).
     for c in sorted(dict.fromkeys(controllers), key=lambda c: c in catalog.CONTROLLERS):
         try:
-            prepare(sc, controller=c, step=step, scheme=scheme, stop_time=stop_time, build_dir=build_dir,
-                    interrupt=interrupt)
+            prepared = prepare(sc, controller=c, step=step, scheme=scheme, stop_time=stop_time, build_dir=build_dir,
+                               interrupt=interrupt)
+            run_size.check_scenario(*prepared, force, step=step, stop_time=stop_time, source=str(sc.path))
         except ConfigError as exc:  # one line that says which of the controllers it is
             raise ConfigError(str(exc) if Path(c).name in str(exc) else f"controller {c}: {exc}") from None
     interrupt.check("while building the FMUs")
@@ -140,7 +146,7 @@ def compare(scenario: str, controllers: list[str], out_dir: Path | str, step: fl
             entries.append(fut.result())
             if progress:
                 progress(i + 1, len(futures))
-    write_comparison(sc, entries, out_dir, figures=not interrupt.terminated)  # after SIGTERM: no time for them
+    write_comparison(sc, entries, out_dir, figures=figures and not interrupt.terminated)  # after SIGTERM: no time for them
     return entries
 
 

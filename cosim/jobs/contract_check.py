@@ -15,6 +15,7 @@ import math
 import os
 import tempfile
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,11 +24,14 @@ from fmpy import read_model_description
 from plant_fmu.fmi2_ctypes import fmu_problem
 
 from ..config import catalog
-from ..config.scenario import load_scenario
+from ..config.scenario import load_scenario, load_system
 from ..engine.interrupt import INTERRUPT, Interrupt
 from ..engine.master import FMI_VERSIONS, NATIVE_PLATFORMS, ConfigError, Contract, interface_problem, type_of
 from ..engine.supervisor import Limits, sweep_stale
 from .run import run_scenario
+
+CHECK_TIMEOUT = 120.0  # s: the smoke run's time limit
+SMOKE_SECONDS = 2.0  # simulated seconds of the smoke run
 
 
 def violations(fmu: Path | str, contract: Contract) -> list[str]:
@@ -97,3 +101,32 @@ def smoke_violations(fmu: Path | str, contract: Contract, scenario: str = "nomin
     done = (f"{what}: {r.steps} steps, outputs finite" + (f", {us:.1f} µs per step" if us and math.isfinite(us)
                                                           else ""))
     return [f"{Path(fmu).name}: {v}" for v in found], done
+
+
+@dataclass
+class Checked:
+    """check_controller's answer: every violation ([] when it obeys), the smoke run's note, the contract."""
+
+    violations: list[str]
+    note: str
+    contract: Contract
+    interrupted: bool = False  # Ctrl-C (or SIGTERM) during the smoke run: it gave no verdict
+
+
+def check_controller(fmu: Path | str, system: Path | str, role: str = "controller", static: bool = False,
+                     scenario: str = "nominal", limits: Limits = Limits(CHECK_TIMEOUT),
+                     build_dir: Path | str = catalog.DEFAULT_BUILD_DIR, interrupt: Interrupt = INTERRUPT) -> Checked:
+    """The static checks of the FMU against the system's contract for `role`, then (unless static, and only
+    for the controller's role) the smoke run."""
+    if not Path(fmu).is_file():
+        raise ConfigError(f"{fmu}: no such file")
+    contract = load_system(system).contracts.get(role)
+    if contract is None:
+        raise ConfigError(f"{system}: no [contract.{role}]")
+    found, note = violations(fmu, contract), ""
+    if not found and not static:
+        if role != "controller":
+            note = f"no smoke run: it runs an FMU as the controller, not as '{role}' (--static skips it)"
+        else:
+            found, note = smoke_violations(fmu, contract, scenario, SMOKE_SECONDS, limits, build_dir, interrupt)
+    return Checked(found, note, contract, interrupted=interrupt.requested)

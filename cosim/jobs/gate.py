@@ -76,24 +76,33 @@ def not_judged(metrics: dict) -> str:
 def step_cases(metrics: dict, bounds: dict[str, float], with_max: bool = False) -> list[Case]:
     """For each FMU NAME with a bound X [µs]: its doStep p99 (and with_max, its max) <= X.
 
-    A run that ended early (a Discard, an Error, Ctrl-C) is judged on the steps it made; one whose
-    process died left no timing, and its bounds are skipped (the run's own case fails already)."""
+    A run that ended early (a Discard, an Error, Ctrl-C) is judged on the steps it made. One whose process
+    died is judged on the steps it completed before (metrics.json's partial step_timing) only where they
+    exceed the bound: the step it died in was never timed, so steps within the bound are no pass, and that
+    bound is skipped (the run's own case fails already)."""
     timing = metrics.get("step_timing") or {}
+    status = metrics.get("status", "")
     out = []
     for name, bound in bounds.items():
         what = f"{name} doStep p99{' and max' if with_max else ''} <= {bound:g} µs"
         s = (timing.get(name) or {}).get("doStep")
         if not s or not s.get("count"):
-            status = metrics.get("status", "")
             out.append(Case(what, False, f"not judged: no step of {name} was timed (the run {status}: "
                                          f"{metrics.get('reason', '')})", kind="skipped"))
             continue
         worst = max(s["p99_us"], s["max_us"]) if with_max else s["p99_us"]
         ok = math.isfinite(worst) and worst <= bound
         verdict = "within" if ok else "exceeds"
-        out.append(Case(what, ok, f"{name} doStep p50 {duration(s['p50_us'])}, p99 {duration(s['p99_us'])}, max "
-                                  f"{duration(s['max_us'])} at t = {s['max_at']:.6g} s over {s['count']} steps: "
-                                  f"{verdict} the bound of {bound:g} µs{'' if with_max else ' (p99)'}"))
+        timed = f"{name} doStep p50 {duration(s['p50_us'])}, p99 {duration(s['p99_us'])}, max " \
+                f"{duration(s['max_us'])} at t = {s['max_at']:.6g} s over {s['count']} steps"
+        if status in DIED:
+            to = metrics.get("step_timing_to")
+            timed += f" (to t = {to:.6g} s, where the run {ended(status)})" if isinstance(to, (int, float)) else ""
+            if ok:
+                out.append(Case(what, False, f"not judged: the run {ended(status)} in a step that was never timed; "
+                                             f"{timed}: within the bound of {bound:g} µs", kind="skipped"))
+                continue
+        out.append(Case(what, ok, f"{timed}: {verdict} the bound of {bound:g} µs{'' if with_max else ' (p99)'}"))
     return out
 
 

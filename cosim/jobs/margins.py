@@ -25,6 +25,7 @@ from ..reporting.statuses import ended
 from .campaign import _client, close_cluster, run_task, system_task
 from .gate import Case
 from .linear_margins import LQR_GAINS, SampledLoop, agreement, linear_margins
+from . import run_size
 
 CHANNELS = ("Phi", "delta_e")
 KINDS = ("gain_up", "gain_down", "delay")
@@ -162,8 +163,12 @@ def trial_length_problem(span: float, source: str) -> str | None:
 
 
 def _prepare(scenario, controller, channels, stop_time, step, scheme, criterion, timeout, max_memory_mb, build_dir,
-             interrupt, overrides=None):
-    """The scenario (with the overrides), its system checked, and the task every trial starts from."""
+             interrupt, overrides=None, force: bool | None = None):
+    """The scenario (with the overrides), its system checked, and the task every trial starts from.
+
+    force: False refuses trials too big to be meant (cosim/jobs/run_size.py: only their steps count, a trial
+    writes no result.csv), True lets them go ahead; None checks nothing (a gate's trials, which make the steps of
+    the gate's run, guarded before it)."""
     sc = load_scenario(scenario)
     changes = {k: v for k, v in (("step", step), ("scheme", scheme), ("stop_time", stop_time)) if v is not None}
     if changes:
@@ -176,6 +181,9 @@ def _prepare(scenario, controller, channels, stop_time, step, scheme, criterion,
                        overrides, "--set")
     interrupt.check("while building the FMUs")
     master = Master(system)
+    if force is not None:
+        run_size.check_scenario(sc, master, force, step=step, stop_time=stop_time, source=str(sc.path), csv=False,
+                                what="each margin trial")
     plant = master.fmus.get("plant")
     if plant is None or any(f"k_{c}" not in plant.vars or f"delay_{c}" not in plant.vars for c in channels):
         raise ConfigError(f"{sc.system.path}: the system's 'plant' has no loop-break parameters "
@@ -210,7 +218,8 @@ def check_margins(scenario: str, controller: str, min_gain_db: float | None, min
     (+X dB, -X dB, Y ms): a JUnit case each. It shows stability at the bound, which is the margin being at least
     the bound for a loop that loses stability once; a loop unstable in a band below the bound and stable again
     at it (docs/margins.md shows SACD near one) would pass. A trial whose process died is an error of its case
-    (the nominal trial's: of every case), not an instability."""
+    (the nominal trial's: of every case), not an instability. The trials are not held to run_size's guard here:
+    they make the steps of the gate's run, which is (`hfv-cosim gate` checks it before the run)."""
     for name, value in (("the gain margin bound", min_gain_db), ("the delay margin bound", min_delay_ms)):
         if value is not None:
             _positive(name, value)
@@ -254,13 +263,15 @@ def find_margins(scenario: str = "small-step", controller: str = "lqr", channels
                  max_delay_ms: float = 500.0, criterion: Criterion = Criterion(), timeout: float = 600.0,
                  build_dir: Path | str = catalog.DEFAULT_BUILD_DIR, progress=None, figures: bool = True,
                  security=None, interrupt: Interrupt = INTERRUPT, linear: bool = False,
-                 overrides: dict[str, dict] | None = None, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB) -> dict:
+                 overrides: dict[str, dict] | None = None, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
+                 force: bool = False) -> dict:
     """Find the margins and write margins.json, margins.md and a figure per channel into out_dir.
 
     linear: also compute them by linear analysis of the sampled-data loop (LQR controllers only;
     linear_margins.py) and set both side by side. overrides: {fmu: {variable: value}} for every trial.
     A trial whose process dies (crashed, timed out, out of memory) ends its search with the margin unknown;
-    `summary["faults"]` lists them, and a nominal trial that dies is the only one.
+    `summary["faults"]` lists them, and a nominal trial that dies is the only one. force: go ahead with trials
+    too big to be meant (more communication steps each than run_size.MAX_STEPS), refused otherwise before any runs.
     """
     unknown = [c for c in channels if c not in CHANNELS]
     if unknown or not channels:
@@ -270,7 +281,7 @@ def find_margins(scenario: str = "small-step", controller: str = "lqr", channels
         _positive(name, value)
     sc, system, master, plant, base, blobs = _prepare(scenario, controller, channels, stop_time, step, scheme,
                                                       criterion, timeout, max_memory_mb, build_dir, interrupt,
-                                                      overrides)
+                                                      overrides, force)
     linear_loop = None
     if linear:
         controller_fmu = master.fmus.get(catalog.CONTROLLER_INSTANCE)

@@ -18,11 +18,13 @@ from ..engine.recording import SeriesKeeper
 from ..engine.supervisor import Ending, Limits, Supervised
 from ..reporting.figures import check_recorded, write_figures
 from ..reporting.metrics import MetricsStream
-from ..reporting.results import CsvStream, append_rows, probe_outputs, read_csv_blocks, write_json
+from ..reporting.results import CsvStream, UnitsFile, append_rows, probe_outputs, read_csv_blocks, write_json
 from ..reporting.timing_figures import FILE as TIMING_FIGURE, write_timing_figure
+from . import run_size
 
 KEEP_ROWS = 1 << 17  # rows a run keeps in memory for its figures; every row still goes to result.csv
 STEP_TIMES = "step_times.csv"  # every step's call durations, when asked for
+UNITS = "units.json"  # the unit of every column of result.csv, from the FMUs' model descriptions
 
 
 @dataclass
@@ -92,8 +94,9 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
                  interrupt: Interrupt = INTERRUPT, overrides_source: str = "overrides",
                  plant: str | None = None, limits: Limits | None = Limits(), prepared=None,
                  realtime: float | None = None, step_times: bool = False,
-                 on_stall: Callable[[str], None] | None = None) -> RunOutput:
-    """Run a scenario and write result.csv (as the run goes), metrics.json and the figures into out_dir.
+                 on_stall: Callable[[str], None] | None = None, force: bool | None = None) -> RunOutput:
+    """Run a scenario and write result.csv (as the run goes), units.json (the unit of each of its columns, once
+    they are known), metrics.json and the figures into out_dir.
 
     Every FMU's calls are timed at every communication point (metrics.json's step_timing,
     step_times.png); step_times: also write every step's durations to step_times.csv, as the run
@@ -107,14 +110,21 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     prepared: the (scenario, master) of an earlier `prepare` with the same arguments.
     on_stall: told in one line when no communication point has completed for a while (supervised runs).
     SIGTERM or SIGHUP (`interrupt.terminated`) stops the run as Ctrl-C does, with status `terminated`.
+    force: the guard on a run too big to be meant (cosim/jobs/run_size.py), before anything is written: False
+    refuses it (ConfigError, one line naming the step, stop_time and record_every given here as the command
+    line's options, else the scenario file), True lets it go ahead; None (the default) leaves the guard to the
+    caller (`run_size.check_scenario` on the prepared run, as the Python API and the gate do).
     """
     sc, master = prepared or prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every,
                                      overrides, overrides_source, interrupt, plant)
+    if force is not None:
+        run_size.check_scenario(sc, master, force, step=step, stop_time=stop_time, record_every=record_every,
+                                source=str(sc.path))
     out_dir = Path(out_dir)
     fig_defs = sc.system.figures if figures else []
-    csv_path, metrics_path = out_dir / "result.csv", out_dir / "metrics.json"
+    csv_path, metrics_path, units_path = out_dir / "result.csv", out_dir / "metrics.json", out_dir / UNITS
     timing_files = ([out_dir / TIMING_FIGURE] if figures else []) + ([out_dir / STEP_TIMES] if step_times else [])
-    probe_outputs([csv_path, metrics_path, *(out_dir / f["file"] for f in fig_defs), *timing_files,
+    probe_outputs([csv_path, metrics_path, units_path, *(out_dir / f["file"] for f in fig_defs), *timing_files,
                    *map(Path, also_writes)])
     about = dict(scenario=sc.name, scenario_file=str(sc.path), controller=sc.controller,
                  parameters={c.name: c.parameters for c in master.system.components},
@@ -127,12 +137,15 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     csv = CsvStream(csv_path)
     # µs to the ns; the communication points to the digits they have (t0 + k step carries float noise)
     times_csv = CsvStream(out_dir / STEP_TIMES, value_format="%.3f", time_format="%.10g") if step_times else None
-    for stale in (csv.part, csv_path, out_dir / STEP_TIMES, out_dir / f"{STEP_TIMES}.part", out_dir / TIMING_FIGURE,
+    units = UnitsFile(units_path, master.record_units())  # a sink: written when the run's columns are known
+    for stale in (csv.part, csv_path, units_path, out_dir / STEP_TIMES, out_dir / f"{STEP_TIMES}.part",
+                  out_dir / TIMING_FIGURE,
                   *(out_dir / f["file"] for f in sc.system.figures)):
         stale.unlink(missing_ok=True)  # an earlier run's rows and timing must not pass for this one's
     stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
     sup = Supervised(limits, interrupt, progress=_time_progress(progress, sc.stop_time),
-                     columns=len(master.record), on_stall=on_stall) if limits else None
+                     columns=len(master.record), on_stall=on_stall, timeline=(sc.start_time, sc.step)) \
+        if limits else None
 
     rescue = _Once()  # the beacon's rows go to result.csv.part once, by the run's end or by an abort
 
@@ -161,12 +174,14 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     interrupt.on_abort(abort)
     try:
         if sup is None:
-            result = master.run(*run_args, progress, sinks=[csv, stream], keep_rows=KEEP_ROWS, interrupt=interrupt,
-                                **run_kwargs)
+            result = master.run(*run_args, progress, sinks=[units, csv, stream], keep_rows=KEEP_ROWS,
+                                interrupt=interrupt, **run_kwargs)
             metrics = stream.metrics(result)
         else:
-            result, metrics = _supervised(sup, master, sc, run_args, run_kwargs, csv, stream, rescue)
+            result, metrics = _supervised(sup, master, sc, run_args, run_kwargs, units, csv, stream, rescue)
         files = [csv.finish()] if csv.part.exists() else []
+        if units.path.exists():
+            files.append(units.path)
         if times_csv is not None and times_csv.part.exists():
             files.append(times_csv.finish())
     except BaseException as exc:  # nothing was simulated (a refused FMU, Ctrl-C before the first step)
@@ -185,6 +200,8 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
         result.status = "terminated"
         result.reason = f"stopped by {signal_label(interrupt.signal)} at t = {result.end_time:.6g} s"
         metrics.update(status=result.status, reason=result.reason)
+    if result.timing is not None:  # what the step timing covers (a dead run's: _supervised)
+        metrics.update(result.timing.coverage(sc.start_time, sc.step, sc.stop_time))
     metrics.update(about, log=result.log[-50:])
     files.append(write_json(metrics_path, metrics))
     metrics_written = True
@@ -231,13 +248,13 @@ class _Once:
                 work()
 
 
-def _supervised(sup: Supervised, master: Master, sc: Scenario, run_args: tuple, run_kwargs: dict, csv: CsvStream,
-                stream: MetricsStream, rescue: _Once) -> tuple[RunResult, dict]:
+def _supervised(sup: Supervised, master: Master, sc: Scenario, run_args: tuple, run_kwargs: dict, units: UnitsFile,
+                csv: CsvStream, stream: MetricsStream, rescue: _Once) -> tuple[RunResult, dict]:
     """The run in a supervised child: its result and metrics, or, if it died, those of the rows it had written."""
 
     def work(beacon, intr) -> tuple[RunResult, dict]:
-        result = master.run(*run_args, sinks=[csv, stream], keep_rows=KEEP_ROWS, interrupt=intr, beacon=beacon,
-                            **run_kwargs)
+        result = master.run(*run_args, sinks=[units, csv, stream], keep_rows=KEEP_ROWS, interrupt=intr,
+                            beacon=beacon, **run_kwargs)
         csv.close()
         if run_kwargs["step_times"] is not None:
             run_kwargs["step_times"].close()
@@ -251,12 +268,16 @@ def _supervised(sup: Supervised, master: Master, sc: Scenario, run_args: tuple, 
         result, metrics = outcome.value
     else:  # every row it recorded: those flushed to result.csv.part, and those still in the beacon's block
         rescue.do(lambda: append_rows(csv.part, *sup.beacon.pending_rows()))
-        result = _partial_result(csv.part, sc, ending, [f"{c}.{v}" for c, v in master.record])
+        result = _partial_result(csv.part, sc, ending, units.units)
         stream = MetricsStream(sc.system.tracking, sc.system.commands, sc.system.indicators)
         stream.begin(result.names)
         for _, times, values in read_csv_blocks(csv.part) if csv.part.exists() else ():
             stream.write(times, values)
-        metrics = stream.metrics(result)
+        # The step timing of every step it completed (the supervisor's copy); the result keeps none, so no
+        # step_times.png is drawn of it (its envelope died with the process).
+        metrics = stream.metrics(replace(result, timing=outcome.timing))
+        if outcome.timing is not None:
+            metrics.update(outcome.timing.coverage(sc.start_time, sc.step, sc.stop_time))
     result.status, result.reason = ending.status, ending.line()
     metrics.update(status=result.status, reason=result.reason, fault=ending.as_dict(),
                    rows_kept_to=float(result.time[-1]) if len(result.time) else None,
@@ -264,9 +285,11 @@ def _supervised(sup: Supervised, master: Master, sc: Scenario, run_args: tuple, 
     return result, metrics
 
 
-def _partial_result(part: Path, sc: Scenario, ending: Ending, names: list[str]) -> RunResult:
+def _partial_result(part: Path, sc: Scenario, ending: Ending, units: dict[str, str]) -> RunResult:
     """A RunResult of the rows a dead run had flushed to result.csv.part (thinned like a live run's series);
-    `names`: the recorded columns, for a run that died before it wrote any."""
+    `units`: of every recorded variable ('fmu.var' -> unit), whose names are the columns of a run that died
+    before it wrote any."""
+    names = list(units)
     keeper = SeriesKeeper(KEEP_ROWS)
     if part.exists():
         with open(part) as f:
@@ -282,4 +305,4 @@ def _partial_result(part: Path, sc: Scenario, ending: Ending, names: list[str]) 
                      reason=ending.line(), steps=int(round((end - sc.start_time) / sc.step)),
                      start_time=sc.start_time, end_time=end, stop_time=sc.stop_time, step=sc.step, scheme=sc.scheme,
                      wall_time=ending.seconds, loop_time=math.nan, recorded=keeper.seen,
-                     kept_every=keeper.stride)
+                     kept_every=keeper.stride, units={n: units[n] for n in names})

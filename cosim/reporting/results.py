@@ -72,6 +72,25 @@ class CsvStream:
             self._f = None
 
 
+TIME_UNIT = "s"  # of result.csv's first column: FMI's independent variable, the communication points
+
+
+class UnitsFile:
+    """units.json beside result.csv: {"time": "s", "fmu.var": its unit ('' if none), ...} for every column of its
+    header, in its order. A sink of the run, written (atomically) when the columns are known, so that it is there
+    as soon as result.csv.part has its header, whatever happens to the run after; result.csv stays as it is."""
+
+    def __init__(self, path: Path | str, units: dict[str, str]):
+        self.path = Path(path)
+        self.units = units  # 'fmu.var' -> unit, of every recorded variable (Master.record_units)
+
+    def begin(self, names: list[str]) -> None:
+        write_json(self.path, {"time": TIME_UNIT, **{n: self.units[n] for n in names}})
+
+    def write(self, times: np.ndarray, values: np.ndarray) -> None:
+        pass  # the units do not change as rows come
+
+
 def read_csv_blocks(path: Path | str, rows: int = 1 << 16) -> Iterator[tuple[list[str], np.ndarray, np.ndarray]]:
     """A result.csv (or the `.part` of a run that died) in blocks of rows: (names, times, values) each.
 
