@@ -154,10 +154,17 @@ def test_str_path_and_numpy_values_are_taken_wherever_a_name_a_path_or_a_number_
 
 
 def test_a_run_too_big_to_be_meant_is_refused_with_its_projection_unless_forced(cli_env):
-    with pytest.raises(cosim.InputError) as caught:
+    with pytest.raises(cosim.ConfigError) as caught:
         cosim.simulate("small-step", "lqr", step=1e-9, progress=False)
     text = str(caught.value)
-    assert "steps" in text and "force=True" in text and "--force" not in text and "\n" not in text
+    assert text.startswith("step 1e-09: the run would make 20,000,000,000 communication steps") and "\n" not in text
+    assert text.endswith("give force=True to run it anyway") and "--" not in text
+    with pytest.raises(cosim.ConfigError, match=r"^start_time -1e\+06: the run would make 1,000,200,000 "):
+        cosim.simulate("small-step", "lqr", start_time=-1e6, progress=False)
+    with pytest.raises(cosim.ConfigError, match="of step_times.csv"):  # a row every step, whatever record_every
+        cosim.simulate("small-step", "lqr", stop_time=1e5, record_every=100000, step_times=True, progress=False)
+    forced = cosim.simulate("small-step", "lqr", step=1e-7, force=True, timeout=3, progress=False)
+    assert forced.status == "timeout" and forced.metrics["steps"] > 0  # it went ahead, and its limit held
 
 
 def test_a_run_whose_controller_crashes_is_a_status_with_its_step_timing(cli_env, test_fmu):
@@ -275,3 +282,69 @@ def test_a_progress_bar_is_drawn_when_asked_and_not_in_a_log_by_default(cli_env,
         assert any(line.startswith("compare:") and "1/1 runs" in line for line in drawn), proc.stderr
     else:  # None: stderr is a pipe here, as in a CI log
         assert drawn == [], proc.stderr
+
+
+def test_calls_from_several_threads_and_a_failed_call_between_them_each_get_their_own_answer(cli_env):
+    answers, errors = {}, {}
+
+    def one(stop: float) -> None:
+        try:
+            if stop == 0.3:  # a call that fails in the call's process: it leaves nothing for the next one
+                cosim.simulate("small-step", "lqr", stop_time=stop, parameters={"plant.no_such": 1.0}, progress=False)
+            answers[stop] = cosim.simulate("small-step", "lqr", stop_time=stop, progress=False).time[-1]
+        except Exception as exc:  # noqa: BLE001 - what each thread got
+            errors[stop] = exc
+
+    threads = [threading.Thread(target=one, args=(s,)) for s in (0.2, 0.3, 0.4, 0.5)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert set(errors) == {0.3} and isinstance(errors[0.3], cosim.ConfigError)
+    assert answers == {0.2: 0.2, 0.4: 0.4, 0.5: 0.5}
+    assert cosim.simulate("small-step", "lqr", stop_time=0.1, progress=False).time[-1] == 0.1
+
+
+def test_the_server_outlives_the_thread_that_started_it_and_a_dead_one_is_replaced(cli_env):
+    from cosim.api import child
+
+    cosim.shutdown()
+    starter = threading.Thread(target=lambda: cosim.simulate("small-step", "lqr", stop_time=0.1, progress=False))
+    starter.start()
+    starter.join()  # PR_SET_PDEATHSIG would end a server at its starting thread's end
+    time.sleep(0.5)
+    server = child._SERVER[0]
+    assert server.alive(), "the server ended with the thread that started it"
+    stop = threading.Event()
+    waiting = threading.Thread(target=stop.wait, daemon=True)
+    waiting.start()
+    try:
+        os.kill(server.proc.pid, signal.SIGKILL)
+        server.proc.wait()
+        assert cosim.simulate("small-step", "lqr", stop_time=0.1, progress=False).status == "ok"  # a new one
+        assert child._SERVER[0] is not server and child._SERVER[0].alive()
+    finally:
+        stop.set()
+        waiting.join()
+
+
+def test_a_server_killed_during_a_call_is_an_error_of_the_call_not_a_hang(cli_env):
+    from cosim.api import child
+
+    stop = threading.Event()
+    waiting = threading.Thread(target=stop.wait, daemon=True)
+    waiting.start()
+    try:
+        cosim.simulate("small-step", "lqr", stop_time=0.1, progress=False)
+        server = child._SERVER[0]
+        killer = threading.Timer(2.0, lambda: os.kill(server.proc.pid, signal.SIGKILL))
+        killer.start()
+        t0 = time.monotonic()
+        with pytest.raises(cosim.Error, match="the process running simulate"):
+            cosim.simulate("nominal", "lqr", stop_time=300, progress=False)
+        assert time.monotonic() - t0 < 30
+        left = subprocess.run(["pgrep", "-f", "cosim.api.server"], capture_output=True, text=True).stdout.split()
+        assert str(server.proc.pid) not in left
+    finally:
+        stop.set()
+        waiting.join()

@@ -48,6 +48,11 @@ def gate(scenario: str | Path = "nominal", controller: str | Path = "sacd", *, m
     >>> bool(result), [v.name for v in result.verdicts]
     (True, ['run completes', 'max |V~| <= 1'])
     """
+    if not (max_err or max_step_us) and min_gain_margin_db is None and min_delay_margin_ms is None:
+        raise InputError("gate needs at least one bound: max_err={signal: bound}, max_step_us={fmu: µs}, "
+                         "min_gain_margin_db or min_delay_margin_ms")
+    if max_step_includes_max and not max_step_us:
+        raise InputError("max_step_includes_max needs max_step_us={fmu: µs}")
     files = tls_files(tls)
     options = dict(scenario=arg.text("scenario", scenario, optional=False),
                    controller=arg.text("controller", controller, optional=False),

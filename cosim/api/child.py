@@ -7,14 +7,16 @@ guard works (the child's `__main__` is blank, so a process Dask spawns does not 
 - A caller with one thread (a plain script) is forked: the child has every module the caller had.
 - A caller with threads (a Jupyter kernel, a GUI) cannot be forked safely (a lock another thread holds
   stays held in the child). Its calls go to a server, started once (`python -m cosim.api.server`) in a
-  session of its own while it has one thread, which forks one child per call. The first call pays for
-  the server's start; the next ones cost what a forked call costs.
+  session of its own, which forks one child per call. The first call pays for the server's start; the
+  next ones cost what a forked call costs.
 
-The child sends frames back over a socket: progress, one-line notes, then the value or the exception.
-Ctrl-C in the caller (SIGINT, which is also how a Jupyter kernel is interrupted) is passed to the child,
-which stops at its next communication point as the command line does and sends what it has; the call
-then raises `RunInterrupted` with that value as `partial`. A second Ctrl-C aborts the child (it leaves
-its files as they are), a third kills it.
+Each call has a socket of its own (to a server, its end is passed over the server's control socket):
+the child sends frames on it, progress, one-line notes, then the value or the exception; a call that
+fails halfway leaves nothing for the next one. Ctrl-C in the caller (SIGINT, which is also how a
+Jupyter kernel is interrupted) is passed to the child, once per press: the first stops its run at the
+next communication point as the command line does, and the call raises `RunInterrupted` with what it
+had as `partial`; the second aborts it (its files as they are); the third kills its process group.
+The caller makes the scratch folder of a call without out_dir and removes it, however the child ended.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import atexit
 import importlib
 import os
 import pickle
+import shutil
 import signal
 import socket
 import struct
@@ -36,10 +39,10 @@ import types
 from pathlib import Path
 from typing import Any, Callable
 
-from ..engine.interrupt import INTERRUPT, Interrupted
 from ..engine.errors import Error
+from ..engine.interrupt import INTERRUPT, Interrupted
 from ..engine.supervisor import die_with
-from .errors import RunInterrupted, in_api_terms
+from .errors import InputError, RunInterrupted, in_api_terms
 
 HEADER = struct.Struct("!Q")
 PROGRESS_EVERY_S = 0.1  # the child sends at most ten progress frames a second
@@ -48,19 +51,21 @@ PROGRESS_EVERY_S = 0.1  # the child sends at most ten progress frames a second
 # -- frames --------------------------------------------------------------------------------------------------
 
 def send(sock: socket.socket, message: tuple) -> None:
-    """One frame: its length, then the pickled message."""
+    """One frame: its length, then the pickled message (sent as they are: a big result is not copied again)."""
     data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
-    sock.sendall(HEADER.pack(len(data)) + data)
+    sock.sendall(HEADER.pack(len(data)))
+    sock.sendall(data)
 
 
-def _read_exactly(sock: socket.socket, n: int) -> bytes | None:
-    buf = bytearray()
-    while len(buf) < n:
-        chunk = sock.recv(min(n - len(buf), 1 << 20))
+def _read_exactly(sock: socket.socket, n: int) -> bytearray | None:
+    buf = bytearray(n)
+    view, got = memoryview(buf), 0
+    while got < n:
+        chunk = sock.recv_into(view[got:], min(n - got, 1 << 24))
         if not chunk:
             return None
-        buf += chunk
-    return bytes(buf)
+        got += chunk
+    return buf
 
 
 def receive(sock: socket.socket) -> tuple | None:
@@ -75,10 +80,11 @@ def receive(sock: socket.socket) -> tuple | None:
 # -- in the child --------------------------------------------------------------------------------------------
 
 class Reporter:
-    """What the work in the child is given to report with: `progress(done, total, note)` and `say(line)`."""
+    """What the work in the child is given: `progress(done, total, note)`, `say(line)` and `scratch`, the
+    folder of a call that keeps no files (made and removed by the caller)."""
 
-    def __init__(self, sock: socket.socket) -> None:
-        self.sock, self._last = sock, 0.0
+    def __init__(self, sock: socket.socket, scratch: str) -> None:
+        self.sock, self.scratch, self._last = sock, Path(scratch), 0.0
 
     def progress(self, done: float, total: float, note: str = "") -> None:
         now = time.monotonic()
@@ -90,51 +96,53 @@ class Reporter:
         send(self.sock, ("say", str(line)))
 
 
-def run_work(sock: socket.socket, target: str, kwargs: dict) -> None:
-    """In the child: run `target` ('module:function') with kwargs and a Reporter, and send how it ended."""
+def run_work(sock: socket.socket, request: tuple) -> None:
+    """In the child: run the request's target ('module:function') with its kwargs and a Reporter, and send
+    how it ended."""
     os.setpgid(0, 0)  # a terminal's Ctrl-C reaches the caller, which passes it on once
     # A blank __main__: the caller's script is not run again by a process Dask or multiprocessing spawns.
     sys.modules["__main__"] = types.ModuleType("__main__")
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_DFL)
     INTERRUPT.install()  # SIGINT: stop at the next communication point; a second: abort, files kept
+    target, kwargs, scratch = request
     try:
         module, name = target.split(":")
         fn = getattr(importlib.import_module(module), name)
-        value = fn(Reporter(sock), **kwargs)
-        send(sock, ("value", value, INTERRUPT.requested))
+        value = fn(Reporter(sock, scratch), **kwargs)
+        message = ("value", value, INTERRUPT.requested)
     except (KeyboardInterrupt, Interrupted) as exc:
-        send(sock, ("interrupted", str(exc)))
+        message = ("interrupted", str(exc))
     except BaseException as exc:  # noqa: BLE001 - the caller raises it; this process only reports
-        text = traceback.format_exc()
-        try:
-            send(sock, ("raise", exc, text))
-        except Exception:  # an exception that does not pickle: its type and text
-            send(sock, ("raise", RuntimeError(f"{type(exc).__name__}: {exc}"), text))
-    finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-
-
-def fork_child(sock: socket.socket, target: str, kwargs: dict, parent: int) -> int:
-    """Fork a child that runs the work and reports on `sock`; its pid (in this process)."""
+        message = ("raise", _passable(exc), traceback.format_exc())
     sys.stdout.flush()
     sys.stderr.flush()
-    pid = os.fork()
-    if pid == 0:
-        code = 0
-        try:
-            die_with(parent)
-            run_work(sock, target, kwargs)
-        except BaseException:  # noqa: BLE001 - nothing of the caller's may run in this process
-            code = 1
-        finally:
-            os._exit(code)
     try:
-        os.setpgid(pid, pid)
-    except OSError:
-        pass  # the child did it first, or is gone
-    return pid
+        send(sock, message)
+    except Exception as exc:  # noqa: BLE001 - a value that does not pickle: the call's failure, said
+        send(sock, ("raise", Error(f"the result could not be passed back: {type(exc).__name__}: {exc}"), ""))
+
+
+def _passable(exc: BaseException) -> BaseException:
+    """The exception, or where it would not survive the trip (it does not pickle, or not back), its type and
+    text as a RuntimeError."""
+    try:
+        pickle.loads(pickle.dumps(exc, protocol=pickle.HIGHEST_PROTOCOL))
+        return exc
+    except Exception:  # noqa: BLE001 - any failure of the round trip
+        return RuntimeError(f"{type(exc).__name__}: {exc}")
+
+
+def child_main(sock: socket.socket, request: tuple, parent: int) -> None:
+    """The forked child's life: die with `parent`, do the work, end without running the parent's exit code."""
+    code = 0
+    try:
+        die_with(parent)
+        run_work(sock, request)
+    except BaseException:  # noqa: BLE001 - nothing of the parent's may run in this process
+        code = 1
+    finally:
+        os._exit(code)
 
 
 # -- in the caller -------------------------------------------------------------------------------------------
@@ -144,53 +152,71 @@ class _Server:
 
     def __init__(self) -> None:
         ours, theirs = socket.socketpair()
-        self.sock = ours
-        # The server is this interpreter with this environment, in a session of its own: a terminal's Ctrl-C
-        # does not reach it, and it ends when this process does (its socket closes, and PDEATHSIG).
-        self.proc = subprocess.Popen([sys.executable, "-m", "cosim.api.server", str(theirs.fileno()), str(os.getpid())],
+        self.control = ours
+        # The server is this interpreter with this environment, in a session of its own (a terminal's Ctrl-C
+        # does not reach it). It ends, and ends its calls' processes, when its control socket closes: when
+        # this process ends, or at shutdown().
+        self.proc = subprocess.Popen([sys.executable, "-m", "cosim.api.server", str(theirs.fileno())],
                                      pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL,
                                      start_new_session=True, close_fds=True)
         theirs.close()
-        self.lock = threading.Lock()  # one call at a time: calls from several threads run one after another
+        self.lock = threading.Lock()  # one sender at a time on the control socket
 
     def alive(self) -> bool:
         return self.proc.poll() is None
 
+    def start(self, call_end: socket.socket) -> None:
+        """Hand the server one end of a call's socket."""
+        with self.lock:
+            socket.send_fds(self.control, [b"C"], [call_end.fileno()])
+
     def close(self) -> None:
         try:
-            self.sock.close()
+            self.control.close()
         finally:
             try:
-                self.proc.wait(timeout=2)
+                self.proc.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
 
 
 _SERVER: list[_Server] = []  # the process's server, once started (a list: no `global` rebinding)
+_SERVER_LOCK = threading.Lock()
 _FORK_LOCK = threading.Lock()
 
 
 def _server() -> _Server:
-    if _SERVER and not _SERVER[0].alive():
-        _SERVER.pop().close()
-    if not _SERVER:
-        _SERVER.append(_Server())
-    return _SERVER[0]
+    with _SERVER_LOCK:
+        if _SERVER and not _SERVER[0].alive():
+            _SERVER.pop().close()
+        if not _SERVER:
+            _SERVER.append(_Server())
+        return _SERVER[0]
 
 
 def shutdown() -> None:
-    """End the warm server, if this process started one (it also ends by itself when this process does)."""
-    while _SERVER:
-        _SERVER.pop().close()
+    """End the warm server, if this process started one (it also ends when this process does)."""
+    with _SERVER_LOCK:
+        while _SERVER:
+            _SERVER.pop().close()
 
 
 atexit.register(shutdown)
 
 
 def must_use_server() -> bool:
-    """Whether this process has threads other than the calling one (a Jupyter kernel has several)."""
+    """Whether this process has Python threads other than the calling one (a Jupyter kernel has several)."""
     return threading.active_count() > 1
+
+
+def _picklable(kwargs: dict) -> None:
+    """What goes to a server is pickled: an argument that cannot be is refused here, by name."""
+    for name, value in kwargs.items():
+        try:
+            pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception as exc:  # noqa: BLE001 - any failure to pickle is the argument's
+            raise InputError(f"{name}: {value!r} cannot be passed to the call's process ({exc})") from None
 
 
 def call(target: str, kwargs: dict, bar=None, note: Callable[[str], None] | None = None) -> Any:
@@ -198,22 +224,51 @@ def call(target: str, kwargs: dict, bar=None, note: Callable[[str], None] | None
 
     bar(done, total, note): progress; note(line): the child's one-line notes. Raises what the work raised
     (ConfigError, InputError in the API's own terms), or RunInterrupted after Ctrl-C with what it had."""
-    if must_use_server():
-        server = _server()
-        with server.lock:
-            return _converse(server.sock, None, target, kwargs, bar, note, via_server=True)
-    importlib.import_module(target.split(":")[0])  # once here, not in every forked child
-    a, b = socket.socketpair()
-    with _FORK_LOCK:
-        try:
-            pid = fork_child(b, target, kwargs, os.getpid())
-        finally:
-            b.close()
+    _picklable(kwargs)
+    scratch = tempfile.mkdtemp(prefix="hfv-cosim-api-")
     try:
-        return _converse(a, pid, target, kwargs, bar, note, via_server=False)
+        return _call(target, kwargs, scratch, bar, note)
     finally:
-        a.close()
-        _reap(pid)
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _call(target: str, kwargs: dict, scratch: str, bar, note) -> Any:
+    request = (target, kwargs, scratch)
+    ours, theirs = socket.socketpair()
+    try:
+        if must_use_server():
+            log = Path(scratch) / "output.log"
+            try:
+                _server().start(theirs)
+                theirs.close()
+                send(ours, (*request, str(log), os.getcwd(), dict(os.environ)))
+            except OSError as exc:
+                raise Error(f"the API's server could not take the call ({exc}); cosim.shutdown() starts a new "
+                            "one on the next call") from None
+            try:
+                return _converse(ours, None, target, bar, note, via_server=True)
+            finally:
+                _echo(log)
+        importlib.import_module(target.split(":")[0])  # once here, not in every forked child
+        with _FORK_LOCK:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            pid = os.fork()
+            if pid == 0:
+                ours.close()
+                child_main(theirs, request, os.getppid())
+            try:
+                os.setpgid(pid, pid)
+            except OSError:
+                pass  # the child did it first, or is gone
+        theirs.close()
+        try:
+            return _converse(ours, pid, target, bar, note, via_server=False)
+        finally:
+            _reap(pid)
+    finally:
+        ours.close()
+        theirs.close()
 
 
 def _reap(pid: int) -> None:
@@ -224,11 +279,12 @@ def _reap(pid: int) -> None:
 
 
 class _CtrlC:
-    """While a call waits: SIGINT goes to the child (once per press) instead of raising here."""
+    """While a call waits: each SIGINT goes to the child (one signal per press) instead of raising here."""
 
     def __init__(self, say: bool) -> None:
         self.pid: int | None = None
         self.presses = 0
+        self.forwarded = 0
         self.say = say  # the child's own line is not seen (a server's child): say it here
         self._previous = None
 
@@ -250,51 +306,47 @@ class _CtrlC:
         self.forward()
 
     def forward(self) -> None:
-        if self.pid is None or self.presses == 0:
+        """Every press not passed on yet: SIGINT for the first two, SIGKILL to the process group for the third."""
+        if self.pid is None:
             return
-        try:
-            if self.presses >= 3:
-                os.killpg(self.pid, signal.SIGKILL)
-            else:
-                os.kill(self.pid, signal.SIGINT)
-        except (ProcessLookupError, PermissionError):
-            pass
+        while self.forwarded < self.presses:
+            self.forwarded += 1
+            try:
+                if self.forwarded >= 3:
+                    os.killpg(self.pid, signal.SIGKILL)
+                else:
+                    os.kill(self.pid, signal.SIGINT)
+            except (ProcessLookupError, PermissionError):
+                pass
 
 
-def _converse(sock: socket.socket, pid: int | None, target: str, kwargs: dict, bar, note, via_server: bool):
-    """Send the work (to a server), relay the child's frames and turn its ending into a value or an exception."""
+def _converse(sock: socket.socket, pid: int | None, target: str, bar, note, via_server: bool):
+    """Relay the child's frames and turn its ending into a value or an exception."""
     with _CtrlC(say=via_server) as ctrl_c:
         ctrl_c.pid = pid
-        if via_server:
-            output = tempfile.NamedTemporaryFile(prefix="hfv-cosim-call-", suffix=".log", delete=False)
-            output.close()
-            send(sock, ("call", target, kwargs, output.name, os.getcwd(), dict(os.environ)))
-        try:
-            ending = None
-            while True:
+        ctrl_c.forward()
+        ending = None
+        while ending is None:
+            try:
                 message = receive(sock)
-                if message is None:
-                    break
-                kind = message[0]
-                if kind == "pid":
-                    ctrl_c.pid = message[1]
-                    ctrl_c.forward()  # a Ctrl-C before the child existed
-                elif kind == "progress":
-                    if bar is not None:
-                        bar(*message[1:])
-                elif kind == "say":
-                    (note or _stderr_line)(message[1])
-                elif kind == "exit":  # a server's: its child has ended
-                    if ending is None:
-                        ending = ("died", message[1])
-                    break
-                else:
-                    ending = message
-                    if not via_server:
-                        break
-        finally:
-            if via_server:
-                _echo(Path(output.name))
+            except Exception as exc:  # noqa: BLE001 - a frame that does not unpickle: the call's failure
+                raise Error(f"the result of {target.split(':')[-1]} could not be read back: "
+                            f"{type(exc).__name__}: {exc}") from None
+            if message is None:
+                break
+            kind = message[0]
+            if kind == "pid":
+                ctrl_c.pid = message[1]
+                ctrl_c.forward()  # the presses before the child existed
+            elif kind == "progress":
+                if bar is not None:
+                    bar(*message[1:])
+            elif kind == "say":
+                (note or _stderr_line)(message[1])
+            elif kind == "exit":  # a server's: its child ended without a word
+                ending = ("died", message[1])
+            else:
+                ending = message
     return _outcome(ending, ctrl_c.presses, target)
 
 
@@ -307,7 +359,6 @@ def _echo(path: Path) -> None:
     """What a server's child printed (an FMU's own output, a build's note), shown here after the call."""
     try:
         text = path.read_text(errors="replace")
-        path.unlink()
     except OSError:
         return
     if text.strip():

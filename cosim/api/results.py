@@ -75,7 +75,8 @@ class Simulation:
 
 
 def flatten(values: dict, prefix: str = "") -> dict:
-    """Nested dicts as one dict of dotted names; lists of numbers and strings stay, other lists are dropped."""
+    """Nested dicts as one dict of dotted names ('a.b.c'); the scalars (numbers, strings, None) are kept, lists
+    are left out."""
     out: dict = {}
     for key, value in values.items():
         name = f"{prefix}{key}"

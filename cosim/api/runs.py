@@ -9,6 +9,7 @@ from ..config import catalog
 from ..engine.master import SCHEMES
 from ..engine.pacing import MAX_FACTOR as REALTIME_MAX
 from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, MIN_MEMORY_MB
+from ..jobs.gate_run import GATE_TIMEOUT
 from . import arguments as arg
 from .child import call
 from .errors import InputError
@@ -57,7 +58,7 @@ def simulate(scenario: str | Path = "nominal", controller: str | Path | None = N
                                                                                low=-1e300),
         step=arg.number("step", step), scheme=arg.choice("scheme", scheme, SCHEMES),
         parameters=arg.parameters(parameters), plant=arg.text("plant", plant),
-        output=arg.names("output", output) if output is not None else None,
+        output=list(dict.fromkeys(arg.names("output", output))) if output is not None else None,
         record_every=arg.number("record_every", record_every, integer=True, low=1, strict=False),
         out_dir=arg.folder("out_dir", out_dir), figures=bool(figures), step_times=bool(step_times),
         realtime=arg.number("realtime", realtime, high=REALTIME_MAX), build_dir=build_folder(build_dir),
@@ -74,14 +75,15 @@ def simulate(scenario: str | Path = "nominal", controller: str | Path | None = N
 
 def compare(scenario: str | Path = "nominal", controllers: str | Sequence[str | Path] = ("sacd", "nbc", "lqr"),
             out_dir: str | Path | None = None, stop_time: float | None = None, step: float | None = None,
-            scheme: str | None = None, jobs: int = 1, timeout: float | None = None,
+            scheme: str | None = None, jobs: int = 1, timeout: float | None = GATE_TIMEOUT,
             max_memory_mb: float = DEFAULT_MAX_MEMORY_MB, build_dir: str | Path | None = None, *,
             force: bool = False, progress: bool | None = None) -> list[dict]:
     """Run each controller on the scenario in its own process, as `hfv-cosim compare`; comparison.csv's rows
     as dicts (each with 'controller', 'status', 'reason' and the error metrics: `pandas.DataFrame(rows)`).
 
     controllers: 'sacd,lqr' or a list of names and .fmu files; out_dir: keep comparison.csv, .md and the
-    overlay figures there (without it no figure is drawn); jobs: runs at once; force: run each even beyond
+    overlay figures there (without it no figure is drawn); jobs: runs at once; timeout: seconds each run may
+    take (the command line's default, a hung controller is stopped); force: run each even beyond
     1e8 steps or 1 GB recorded.
 
     >>> rows = cosim.compare("nominal", ["lqr", "nbc"], stop_time=1, progress=False)

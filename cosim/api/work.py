@@ -3,13 +3,9 @@ Reporter and the checked arguments, runs the same job as the command line, and r
 
 from __future__ import annotations
 
-import csv
 import json
-import tempfile
-from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 from numpy.lib.recfunctions import repack_fields
@@ -28,17 +24,12 @@ from ..jobs.ssp import export_ssp as write_ssp
 from ..reporting.results import TIME_UNIT, probe_outputs, read_csv_blocks
 from .child import Reporter
 from .errors import InputError
-from .results import ContractCheck, Gate, Simulation, Verdict
+from .results import ContractCheck, Gate, Simulation, Verdict, flatten
 
 
-@contextmanager
-def _folder(out_dir: Path | None) -> Iterator[Path]:
-    """out_dir, or a temporary folder removed after the call."""
-    if out_dir is not None:
-        yield Path(out_dir)
-        return
-    with tempfile.TemporaryDirectory(prefix="hfv-cosim-api-") as tmp:
-        yield Path(tmp)
+def _folder(out_dir: Path | None, reporter: Reporter) -> Path:
+    """out_dir, or the call's scratch folder (the caller removes it, however this process ends)."""
+    return Path(out_dir) if out_dir is not None else reporter.scratch
 
 
 def structured(names: list[str], times: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -58,14 +49,18 @@ def read_series(csv: Path, names: list[str]) -> np.ndarray:
     return structured(blocks[0][0], np.concatenate([b[1] for b in blocks]), np.vstack([b[2] for b in blocks]))
 
 
-def _scenario(scenario: str, start_time: float | None, output: list[str] | None):
-    """The scenario with its start time and extra recorded variables."""
-    sc = load_scenario(scenario)
-    if start_time is not None:
-        sc = replace(sc, start_time=start_time)
-    if output:
-        sc = replace(sc, system=replace(sc.system, record=list(dict.fromkeys([*sc.system.record, *output]))))
-    return sc
+def _outputs(master, output: list[str]) -> list[str]:
+    """output's names not recorded already, each checked against the FMUs' variables (InputError names it)."""
+    recorded = [f"{c}.{v}" for c, v in master.record]
+    for name in output:
+        fmu, _, var = name.partition(".")
+        f = master.fmus.get(fmu)
+        if f is None or var not in f.vars:
+            known = f"FMU {fmu!r} has no variable {var!r}" if f is not None else \
+                f"the system has no FMU {fmu!r} ({', '.join(master.fmus)})"
+            raise InputError(f"output: {name!r} is not a variable of the system: {known} (FMU.VARIABLE, e.g. "
+                             f"{recorded[0]})")
+    return [n for n in output if n not in recorded]
 
 
 def simulate(reporter: Reporter, scenario: str, controller: str | None, stop_time: float | None,
@@ -74,23 +69,26 @@ def simulate(reporter: Reporter, scenario: str, controller: str | None, stop_tim
              step_times: bool, timeout: float | None, max_memory_mb: float, build_dir: str,
              realtime: float | None, force: bool) -> Simulation:
     """One run, as `hfv-cosim run`: the Simulation of what it recorded."""
-    sc = _scenario(scenario, start_time, output)
-    prepared = prepare(sc, controller, step, scheme, stop_time, build_dir, record_every, parameters, "parameters",
-                       plant=plant)
+    sc = load_scenario(scenario)
+    if start_time is not None:
+        sc = replace(sc, start_time=start_time)
+    options = (controller, step, scheme, stop_time, build_dir, record_every, parameters, "parameters")
+    prepared = prepare(sc, *options, plant=plant)
+    extra = _outputs(prepared[1], output or [])
+    if extra:  # variables the system does not record: recorded too, for this run
+        sc = replace(sc, system=replace(sc.system, record=[*sc.system.record, *extra]))
+        prepared = prepare(sc, *options, plant=plant)
     sc, master = prepared
     if not sc.stop_time > sc.start_time:
         raise InputError(f"start_time: {sc.start_time:g} s is not before the stop time {sc.stop_time:g} s")
-    recorded = [f"{c}.{v}" for c, v in master.record]
-    unknown = [name for name in output or [] if name not in recorded]
-    if unknown:
-        raise InputError(f"output: {unknown[0]!r} is not a variable of the system (FMU.VARIABLE, e.g. {recorded[0]})")
-    run_size.check_scenario(sc, master, force, step=step, stop_time=stop_time, record_every=record_every)
-    with _folder(out_dir) as folder:
-        out = run_scenario(sc, folder, figures=figures, progress=reporter.progress, limits=Limits(timeout, max_memory_mb),
-                           realtime=realtime, step_times=step_times, on_stall=reporter.say, prepared=prepared)
-        sim = _simulation(out, folder, keep=out_dir is not None)
-        if step_times:
-            sim.step_times = read_series(folder / STEP_TIMES, [])
+    run_size.check_scenario(sc, master, force, step=step, stop_time=stop_time, record_every=record_every,
+                            start_time=start_time, source=str(sc.path), step_times=step_times, paced=bool(realtime))
+    folder = _folder(out_dir, reporter)
+    out = run_scenario(sc, folder, figures=figures, progress=reporter.progress, limits=Limits(timeout, max_memory_mb),
+                       realtime=realtime, step_times=step_times, on_stall=reporter.say, prepared=prepared)
+    sim = _simulation(out, folder, keep=out_dir is not None)
+    if step_times:
+        sim.step_times = read_series(folder / STEP_TIMES, [])
     if output:
         sim.result = repack_fields(sim.result[["time", *output]])
         sim.units = {k: v for k, v in sim.units.items() if k in ("time", *output)}
@@ -100,12 +98,12 @@ def simulate(reporter: Reporter, scenario: str, controller: str | None, stop_tim
 def compare(reporter: Reporter, scenario: str, controllers: list[str], out_dir: Path | None, stop_time, step, scheme,
             jobs: int, timeout, max_memory_mb: float, build_dir: str, force: bool) -> list[dict]:
     """Controllers side by side, as `hfv-cosim compare`: comparison.csv's rows; figures only into out_dir."""
-    with _folder(out_dir) as folder:
-        entries = compare_job.compare(scenario, controllers, folder, step=step, scheme=scheme, stop_time=stop_time,
-                                      jobs=jobs, timeout=timeout, build_dir=build_dir, max_memory_mb=max_memory_mb,
-                                      progress=reporter.progress, figures=out_dir is not None, force=force)
-        sc = load_scenario(scenario)
-        return [compare_job.comparison_row(e, sc.system.tracking, sc.system.commands) for e in entries]
+    entries = compare_job.compare(scenario, controllers, _folder(out_dir, reporter), step=step, scheme=scheme,
+                                  stop_time=stop_time, jobs=jobs, timeout=timeout, build_dir=build_dir,
+                                  max_memory_mb=max_memory_mb, progress=reporter.progress,
+                                  figures=out_dir is not None, force=force)
+    sc = load_scenario(scenario)
+    return [compare_job.comparison_row(e, sc.system.tracking, sc.system.commands) for e in entries]
 
 
 def _security(tls: tuple[str, str, str] | None):
@@ -117,28 +115,34 @@ def _security(tls: tuple[str, str, str] | None):
 def margins(reporter: Reporter, scenario: str, controller: str, channels: tuple[str, ...], out_dir: Path | None,
             tls: tuple[str, str, str] | None, **options) -> dict:
     """Gain and delay margins, as `hfv-cosim margins`: margins.json's content."""
-    with _folder(out_dir) as folder:
-        try:
-            return find_margins(scenario, controller, channels, folder, progress=reporter.progress,
-                                security=_security(tls), figures=out_dir is not None, **options)
-        except Interrupted:  # Ctrl-C: the trials so far, as margins.json keeps them
-            kept = folder / "margins.json"
-            if not kept.exists():
-                raise
-            return json.loads(kept.read_text())
+    folder = _folder(out_dir, reporter)
+    kept = folder / "margins.json"
+    kept.unlink(missing_ok=True)  # an earlier call's must not pass for this one's partial result
+    try:
+        return find_margins(scenario, controller, channels, folder, progress=reporter.progress,
+                            security=_security(tls), figures=out_dir is not None, **options)
+    except Interrupted:  # Ctrl-C: the trials so far, as margins.json keeps them
+        if not kept.exists():
+            raise
+        return json.loads(kept.read_text())
 
 
 def campaign(reporter: Reporter, scenario: str, controller: str, samples: int, uncertainty: str,
              out_dir: Path | None, tls: tuple[str, str, str] | None, **options) -> dict:
-    """A Monte Carlo campaign, as `hfv-cosim campaign`: summary.json's content and runs.csv's rows."""
-    with _folder(out_dir) as folder:
-        summary = run_campaign(scenario, controller, samples, uncertainty, folder, progress=reporter.progress,
-                               security=_security(tls), **options)
-        runs = folder / "runs.csv"
-        if not options.get("dry_run") and runs.exists():
-            with open(runs, newline="") as f:
-                summary["rows"] = list(csv.DictReader(f))
-        return summary
+    """A Monte Carlo campaign, as `hfv-cosim campaign`: summary.json's content and every run's row (runs.jsonl's,
+    flat, with their types: numbers stay numbers)."""
+    folder = _folder(out_dir, reporter)
+    summary = run_campaign(scenario, controller, samples, uncertainty, folder, progress=reporter.progress,
+                           security=_security(tls), **options)
+    runs = folder / "runs.jsonl"
+    if not options.get("dry_run") and runs.exists():
+        rows = {}
+        for line in runs.read_text().splitlines():  # a run done again after a resume: its last row
+            if line.strip():
+                row = json.loads(line)
+                rows[row["index"]] = flatten(row)
+        summary["rows"] = [rows[i] for i in sorted(rows)]
+    return summary
 
 
 def export_ssp(reporter: Reporter, out: str, scenario: str, controller: str | None, step: float | None,
@@ -159,10 +163,10 @@ def _simulation(out, folder: Path, keep: bool) -> Simulation:
 
 def gate(reporter: Reporter, scenario: str, controller: str, out_dir: Path | None, tls, **options) -> Gate:
     """A gate, as `hfv-cosim gate`: its verdicts, the JUnit text and the run."""
-    with _folder(out_dir) as folder:
-        outcome = run_gate(scenario, controller, folder, security=_security(tls), progress=reporter.progress,
-                           on_stall=reporter.say, **options)
-        sim = _simulation(outcome.run, folder, out_dir is not None)
+    folder = _folder(out_dir, reporter)
+    outcome = run_gate(scenario, controller, folder, security=_security(tls), progress=reporter.progress,
+                       on_stall=reporter.say, **options)
+    sim = _simulation(outcome.run, folder, out_dir is not None)
     verdicts = [Verdict(c.name, c.passed, c.message, "passed" if c.passed else c.kind) for c in outcome.cases]
     return Gate(outcome.passed, verdicts, outcome.junit, sim)
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..config import catalog
 from ..config.scenario import load_scenario
-from ..engine.interrupt import INTERRUPT, Interrupt
+from ..engine.interrupt import INTERRUPT, Interrupt, Interrupted
 from ..engine.master import ConfigError
 from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, DIED, Limits
 from ..reporting.results import atomic_file
@@ -93,10 +93,16 @@ def run_gate(scenario: str, controller: str, out_dir: Path | str, bounds: dict[s
                             kind="error" if stopped else "skipped", category=out.metrics["status"] if stopped else "")
                        for name, *_ in margin_case_names(min_gain_db, min_delay_ms)]
         else:
-            checked = check_margins(scenario, controller, min_gain_db, min_delay_ms, workers=workers,
-                                    scheduler=scheduler, stop_time=stop_time, step=step, scheme=scheme,
-                                    build_dir=build_dir, timeout=timeout,
-                                    security=security, max_memory_mb=max_memory_mb, interrupt=interrupt)
+            try:
+                checked = check_margins(scenario, controller, min_gain_db, min_delay_ms, workers=workers,
+                                        scheduler=scheduler, stop_time=stop_time, step=step, scheme=scheme,
+                                        build_dir=build_dir, timeout=timeout,
+                                        security=security, max_memory_mb=max_memory_mb, interrupt=interrupt)
+            except Interrupted:  # the run's cases stand; the margins were not judged, and the JUnit file says so
+                stopped = "terminated" if interrupt.terminated else "interrupted"
+                checked = [Case(name, False, f"not judged: the margin trials were {interrupt.stopped()}",
+                                kind="error", category=stopped)
+                           for name, *_ in margin_case_names(min_gain_db, min_delay_ms)]
         seconds = (time.perf_counter() - t0) / max(1, len(checked))
         for c in checked:
             c.seconds = seconds
@@ -106,7 +112,7 @@ def run_gate(scenario: str, controller: str, out_dir: Path | str, bounds: dict[s
     if junit:
         with atomic_file(junit) as f:
             f.write(text)
-    passed = all(c.passed for c in all_cases) and not out.interrupted
+    passed = all(c.passed for c in all_cases) and not (out.interrupted or interrupt.requested)
     return GateOutcome(all_cases, out, passed, suite, text)
 
 

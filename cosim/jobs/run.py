@@ -113,13 +113,13 @@ def run_scenario(scenario: str | Scenario = "nominal", out_dir: Path | str = "re
     force: the guard on a run too big to be meant (cosim/jobs/run_size.py), before anything is written: False
     refuses it (ConfigError, one line naming the step, stop_time and record_every given here as the command
     line's options, else the scenario file), True lets it go ahead; None (the default) leaves the guard to the
-    caller (`run_size.check_scenario` on the prepared run, as the Python API and the gate do).
+    caller (`run_size.check_scenario` on the prepared run, as the Python API does).
     """
     sc, master = prepared or prepare(scenario, controller, step, scheme, stop_time, build_dir, record_every,
                                      overrides, overrides_source, interrupt, plant)
     if force is not None:
         run_size.check_scenario(sc, master, force, step=step, stop_time=stop_time, record_every=record_every,
-                                source=str(sc.path))
+                                source=str(sc.path), step_times=step_times, paced=bool(realtime))
     out_dir = Path(out_dir)
     fig_defs = sc.system.figures if figures else []
     csv_path, metrics_path, units_path = out_dir / "result.csv", out_dir / "metrics.json", out_dir / UNITS

@@ -25,6 +25,9 @@ MAX_CSV_BYTES = 10 ** 9  # bytes of one run's result.csv (1 GB)
 # nominal scenario's result.csv with the default controller (SACD, 200 s at 1 ms, every 10th point: 20001 rows
 # of 31 columns, 610.6 bytes per row); the LQR system's (20 columns) has 379.9 bytes per row, 19.0 per value.
 BYTES_PER_VALUE = 19.7
+# step_times.csv (run --step-times: a row every step) writes its µs with three decimals: 43.3 bytes per row of its
+# 7 columns on small-step with LQR (2 s at 1 ms), 6.2 per value.
+BYTES_PER_STEP_TIME = 6.2
 FORCE_HINT = "give --force to run it anyway (force=True in Python)"
 
 
@@ -54,6 +57,11 @@ def csv_bytes(rows: int, columns: int) -> int:
     return round(rows * (columns + 1) * BYTES_PER_VALUE)
 
 
+def step_times_bytes(steps: int, columns: int) -> int:
+    """The projected size of a step_times.csv of a row per step with `columns` columns and the time column."""
+    return round(steps * (columns + 1) * BYTES_PER_STEP_TIME) if columns else 0
+
+
 def _amount(size: float) -> str:
     """Bytes in words, decimal units: '12.2 TB', '850 MB'."""
     for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
@@ -63,12 +71,13 @@ def _amount(size: float) -> str:
 
 
 def problem(steps: int, rows: int, columns: int, cause: str = "", what: str = "the run",
-            detail: str = "", every: int = 0) -> str | None:
+            detail: str = "", every: int = 0, times_columns: int = 0) -> str | None:
     """Why a run of this size is refused, in one line (None: it is not too big). rows: of result.csv (0: a run
     that writes none, as a campaign's or a margin trial's); cause: what sets the size (the options given, or the
     scenario file), the line's beginning; what: the run's name in it ('each campaign run'); detail: how the steps
-    come about ('200 s in steps of 1e-09 s'); every: the steps per recorded row, if known."""
-    size = csv_bytes(rows, columns) if rows else 0
+    come about ('200 s in steps of 1e-09 s'); every: the steps per recorded row, if known; times_columns: the
+    columns of step_times.csv, for a run that writes one (its bytes count with result.csv's)."""
+    size = (csv_bytes(rows, columns) if rows else 0) + step_times_bytes(steps, times_columns)
     over_steps, over_size = steps > MAX_STEPS, size > MAX_CSV_BYTES
     if not (over_steps or over_size):
         return None
@@ -78,17 +87,21 @@ def problem(steps: int, rows: int, columns: int, cause: str = "", what: str = "t
     if rows:
         line += (f" and write about {_amount(size)} of result.csv ({rows:,} rows of {columns + 1} columns"
                  + (f", one every {every} steps" if every > 1 else ", one every step" if every == 1 else "")
-                 + (f"; more than {_amount(MAX_CSV_BYTES)})" if over_size else ")"))
+                 + (")" if times_columns or not over_size else f"; more than {_amount(MAX_CSV_BYTES)})"))
+    if times_columns:
+        line += (f" and about {_amount(step_times_bytes(steps, times_columns))} of step_times.csv ({steps:,} rows of "
+                 f"{times_columns + 1} columns)" + (f"; together more than {_amount(MAX_CSV_BYTES)}" if over_size
+                                                     else ""))
     return f"{line}; {FORCE_HINT}"
 
 
 def check(steps: int, rows: int, columns: int, force: bool = False, *, cause: str = "", what: str = "the run",
-          detail: str = "", every: int = 0) -> None:
+          detail: str = "", every: int = 0, times_columns: int = 0) -> None:
     """Refuse (ConfigError, one line) a run of more than MAX_STEPS steps or a result.csv of more than
     MAX_CSV_BYTES, unless `force`. Arguments as `problem`'s."""
     if force:
         return
-    line = problem(steps, rows, columns, cause, what, detail, every)
+    line = problem(steps, rows, columns, cause, what, detail, every, times_columns)
     if line is not None:
         raise ConfigError(line)
 
@@ -104,46 +117,59 @@ class Projection:
     what: str = "the run"
     detail: str = ""  # how the steps come about: '200 s in steps of 1e-09 s'
     every: int = 0  # steps per recorded row (0: not said)
+    times_columns: int = 0  # columns of step_times.csv (0: the run writes none)
 
     @property
     def csv_bytes(self) -> int:
         """The projected bytes of result.csv (0 for a run that writes none)."""
         return csv_bytes(self.rows, self.columns) if self.rows else 0
 
+    @property
+    def step_times_bytes(self) -> int:
+        """The projected bytes of step_times.csv (0 for a run that writes none)."""
+        return step_times_bytes(self.steps, self.times_columns)
+
     def check(self, force: bool = False) -> None:
         """Refuse the run (ConfigError, one line) if it is too big, unless `force` (see `check`)."""
         check(self.steps, self.rows, self.columns, force, cause=self.cause, what=self.what, detail=self.detail,
-              every=self.every)
+              every=self.every, times_columns=self.times_columns)
 
 
 def project(scenario, columns: int, step: float | None = None, stop_time: float | None = None,
             record_every: int | None = None, *, source: str | None = None, csv: bool = True,
-            what: str = "the run") -> Projection:
+            what: str = "the run", start_time: float | None = None, times_columns: int = 0) -> Projection:
     """The projection of a run of a loaded scenario (cosim.config.scenario.Scenario) recording `columns` columns
     (`len(Master.record)`). step, stop_time, record_every: values given on the command line (None: not given),
     which win over the scenario's (a scenario from `prepare` carries them already) and are named in the refusal
     by their options (`--step 1e-09`); when none was given, `source` is (the scenario file; None: nothing).
-    csv: whether the run writes result.csv (a campaign run or a margin trial does not: only its steps count)."""
+    csv: whether the run writes result.csv (a campaign run or a margin trial does not: only its steps count);
+    start_time: one given in place of the scenario's (the Python API's), named too; times_columns: those of the
+    run's step_times.csv, if it writes one."""
     step_ = scenario.step if step is None else step
     stop = scenario.stop_time if stop_time is None else stop_time
     every = scenario.record_every if record_every is None else record_every
-    given = [f"{flag} {value:g}" for flag, value in (("--step", step), ("--stop-time", stop_time),
-                                                     ("--record-every", record_every)) if value is not None]
+    given = [f"{flag} {value:g}" for flag, value in (("--start-time", start_time), ("--step", step),
+                                                     ("--stop-time", stop_time), ("--record-every", record_every))
+             if value is not None]
     cause = ", ".join(given) if given else (source or "")
     try:
         steps = communication_steps(scenario.start_time, stop, step_)
     except ConfigError as exc:
         raise ConfigError(f"{cause}: {exc}" if cause else str(exc)) from None
     detail = f"{stop - scenario.start_time:g} s in steps of {step_:g} s"
-    return Projection(steps, recorded_rows(steps, every) if csv else 0, columns, cause, what, detail, every)
+    return Projection(steps, recorded_rows(steps, every) if csv else 0, columns, cause, what, detail, every,
+                      times_columns)
 
 
 def check_scenario(scenario, master, force: bool = False, step: float | None = None,
                    stop_time: float | None = None, record_every: int | None = None, *, source: str | None = None,
-                   csv: bool = True, what: str = "the run") -> Projection:
+                   csv: bool = True, what: str = "the run", start_time: float | None = None,
+                   step_times: bool = False, paced: bool = False) -> Projection:
     """The guard of a prepared run (`cosim.jobs.run.prepare`'s scenario and Master): its projection, or
-    ConfigError (one line) if it is too big and not `force`d. Other arguments as `project`'s."""
+    ConfigError (one line) if it is too big and not `force`d. step_times: the run writes step_times.csv (two
+    columns per FMU, three more when paced). Other arguments as `project`'s."""
+    times_columns = (2 * len(master.fmus) + (3 if paced else 0)) if step_times else 0
     projection = project(scenario, len(master.record), step, stop_time, record_every, source=source, csv=csv,
-                         what=what)
+                         what=what, start_time=start_time, times_columns=times_columns)
     projection.check(force)
     return projection
