@@ -157,7 +157,7 @@ def test_a_run_too_big_to_be_meant_is_refused_with_its_projection_unless_forced(
     with pytest.raises(cosim.ConfigError) as caught:
         cosim.simulate("small-step", "lqr", step=1e-9, progress=False)
     text = str(caught.value)
-    assert text.startswith("step 1e-09: the run would make 20,000,000,000 communication steps") and "\n" not in text
+    assert text.startswith("step 1e-09: the run would make 200,000,000,000 communication steps") and "\n" not in text
     assert text.endswith("give force=True to run it anyway") and "--" not in text
     with pytest.raises(cosim.ConfigError, match=r"^start_time -1e\+06: the run would make 1,000,200,000 "):
         cosim.simulate("small-step", "lqr", start_time=-1e6, progress=False)

@@ -9,13 +9,12 @@ import json
 import re
 import subprocess
 import sys
-import time
 import zipfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
+from .cli_cases import run_each_in_a_folder
 from .conftest import ROOT, assert_no_fatal_output
 
 SYSTEM = (ROOT / "scenarios" / "hfv-system.toml").read_text()
@@ -214,21 +213,7 @@ def test_every_class_of_bad_input_is_refused_in_seconds_before_anything_runs(scr
     temp.mkdir()
     env = dict(env, TMPDIR=str(temp))
 
-    def one(case):
-        name, setup, expected = case
-        d = cwd / name
-        d.mkdir()
-        (d / "scenarios").mkdir()
-        for f in (cwd / "scenarios").iterdir():
-            (d / "scenarios" / f.name).write_text(f.read_text())
-        args = setup(d, build_dir)
-        t0 = time.monotonic()
-        proc = subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=d, env=env, capture_output=True,
-                              text=True, timeout=120)
-        return name, args, expected, proc, time.monotonic() - t0, d
-
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(one, CASES))
+    results = run_each_in_a_folder(cwd, env, CASES, lambda setup, d: setup(d, build_dir))
     wrong = []
     for name, args, expected, proc, seconds, d in results:
         lines = proc.stderr.strip().splitlines()

@@ -64,7 +64,7 @@ def read_result(path: Path) -> np.ndarray:
     return np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
 
 
-LONG = ["run", "--controller", "lqr", "--stop-time", "1e9", "--out", "out"]  # runs until stopped
+LONG = ["run", "--controller", "lqr", "--stop-time", "1e9", "--force", "--out", "out"]  # runs until stopped
 
 
 def test_ctrl_c_while_the_fmus_are_built_stops_cleanly_and_leaves_no_broken_fmu(scratch, tmp_path):
@@ -166,7 +166,7 @@ def test_sigkill_mid_run_leaves_a_readable_partial_result_up_to_the_last_flush(s
 
 def test_ctrl_c_stops_a_comparison_and_tables_what_there_is(scratch):
     cwd, env = scratch
-    proc = start(cwd, env, "compare", "--controllers", "lqr,sacd", "--jobs", "2", "--stop-time", "1e9",
+    proc = start(cwd, env, "compare", "--controllers", "lqr,sacd", "--jobs", "2", "--stop-time", "1e9", "--force",
                  "--out", "cmp")
     runs = cwd / "cmp" / "runs"
     wait_for(lambda: all(lines(runs / c / "result.csv.part") > 100 for c in ("lqr", "sacd")), proc=proc)
@@ -203,7 +203,7 @@ def test_a_slow_controller_s_rows_still_reach_the_file_about_once_a_flush_interv
     part = cwd / "out" / "result.csv.part"
     fmu = test_fmu("hfv_test_slow_controller")  # 3 ms of CPU time per step: 512 steps take more than 1.5 s
     proc = start(cwd, env, "run", "--controller", str(fmu), "--scenario", "small-step", "--stop-time", "1e6",
-                 "--record-every", "1", "--no-figures", "--out", "out", *paced)
+                 "--record-every", "1", "--no-figures", "--force", "--out", "out", *paced)
     wait_for(lambda: lines(part) > 1, proc=proc)
     grew, size = [time.monotonic()], part.stat().st_size
     while time.monotonic() - grew[0] < 5.0:

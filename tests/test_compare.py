@@ -87,7 +87,7 @@ def test_each_controller_s_step_time_is_tabled_beside_its_tracking(comparison):
         p50, p99, worst = (float(rows[name][c]) for c in ("controller_doStep_p50_us", "controller_doStep_p99_us", "controller_doStep_max_us"))
         assert 0 < p50 <= p99 <= worst
     assert float(rows["nbc"]["controller_doStep_p50_us"]) > float(rows["lqr"]["controller_doStep_p50_us"])  # 243 rules against a matrix
-    assert rows["CrashingController"]["controller_doStep_p50_us"] == "nan"  # it died: no timing came back
+    assert float(rows["CrashingController"]["controller_doStep_p50_us"]) > 0  # it died: its steps to then are timed
     table = (out / "comparison.md").read_text()
     assert "controller step p50 / p99 / max [µs]" in table
 
@@ -127,7 +127,7 @@ def test_cells_without_a_value_read_a_dash_never_none(comparison):
     md = (out / "comparison.md").read_text()
     assert "None" not in md
     cells = next(x for x in md.splitlines() if x.startswith("| CrashingController |")).strip("| ").split(" | ")
-    assert cells[-2:] == ["-", "-"]  # it died: no µs/step and no step timing came back
+    assert cells[-2] == "-" and cells[-1] != "-"  # it died: no µs/step, but the timing of its steps to then
 
 
 def test_a_compare_whose_runs_left_no_data_tables_dashes_and_prints_no_matplotlib_warning(scratch, test_fmu):

@@ -82,7 +82,7 @@ def test_the_step_time_gate_fails_a_frame_that_never_fits_and_passes_a_generous_
     assert main([*common, "--max-step-us", "controller=2000", "--junit", "slow.xml"]) == 1
     _, cases = junit(cli_env / "slow.xml")
     message = cases[1].find("failure").get("message")
-    assert re.search(r"p99 (\d\.\d+|\d+) ms", message) and "exceeds the bound of 2000" in message  # 3 ms or more
+    assert re.search(r"p99 \d+(\.\d+)? ms", message) and "exceeds the bound of 2000" in message  # 3 ms or more
     assert main([*common, "--max-step-us", "controller=1e6", "--max-step-us", "plant=1e6"]) == 0
 
 

@@ -72,7 +72,7 @@ def test_a_factor_stretches_the_wall_time(cli_env):
 def test_ctrl_c_stops_a_paced_run_like_any_other(scratch):
     cwd, env = scratch
     proc = start(cwd, env, "run", "--controller", "lqr", "--stop-time", "1e6", "--out", "out", "--realtime",
-                 "--no-figures", "--step-times")
+                 "--no-figures", "--step-times", "--force")
     wait_for(lambda: lines(cwd / "out" / "result.csv.part") > 30, proc=proc)
     proc.send_signal(signal.SIGINT)
     _, err = finish(proc)

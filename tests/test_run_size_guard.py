@@ -10,8 +10,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -21,6 +19,7 @@ from hypothesis import strategies as st
 from cosim.engine.errors import ConfigError
 from cosim.jobs import run_size
 from cosim.jobs.run import prepare, run_scenario
+from .cli_cases import run_each_in_a_folder
 from .conftest import assert_no_fatal_output
 
 FORCE = "give --force to run it anyway"
@@ -137,22 +136,9 @@ def test_every_command_refuses_a_run_too_big_to_be_meant_in_one_line_before_anyt
     temp.mkdir()
     env = dict(env, TMPDIR=str(temp))
 
-    def one(case):
-        name, setup, expected = case
-        d = cwd / name
-        (d / "scenarios").mkdir(parents=True)
-        for f in (cwd / "scenarios").iterdir():
-            (d / "scenarios" / f.name).write_text(f.read_text())
-        args = setup(d)
-        t0 = time.monotonic()
-        proc = subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=d, env=env, capture_output=True,
-                              text=True, timeout=120)
-        return name, expected, proc, time.monotonic() - t0, d
-
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(one, CASES))
+    results = run_each_in_a_folder(cwd, env, CASES, lambda setup, d: setup(d))
     wrong = []
-    for name, expected, proc, seconds, d in results:
+    for name, _, expected, proc, seconds, d in results:
         lines = proc.stderr.strip().splitlines()
         assert_no_fatal_output(proc.stderr + proc.stdout)
         if not (proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("hfv-cosim: error: ")

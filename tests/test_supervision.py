@@ -320,7 +320,7 @@ def test_the_kernels_oom_killer_is_reported_as_out_of_memory(faults, scratch, tm
 def test_a_kill_from_outside_is_a_crash_that_says_so(faults, scratch):
     cwd, env = scratch
     proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", "--controller", "lqr", "--stop-time", "1e9",
-                             "--out", "out", "--no-figures"], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                             "--force", "--out", "out", "--no-figures"], cwd=cwd, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     part = cwd / "out" / "result.csv.part"
     t0 = time.monotonic()

@@ -10,9 +10,8 @@ from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB
 from ..jobs.contract_check import CHECK_TIMEOUT
 from ..jobs.gate_run import GATE_TIMEOUT
 from . import arguments as arg
-from .child import call
+from .child import call, shown_call
 from .errors import InputError
-from .progress import bar
 from .results import ContractCheck, Gate
 from .runs import build_folder, limits
 from .studies import scheduler_address, tls_files
@@ -68,11 +67,7 @@ def gate(scenario: str | Path = "nominal", controller: str | Path = "sacd", *, m
                    scheduler=scheduler_address(scheduler, files), build_dir=build_folder(build_dir),
                    force=bool(force))
     options["timeout"], options["max_memory_mb"] = limits(timeout, max_memory_mb)
-    progress_cb, note, close = bar(progress, "gate", "s")
-    try:
-        return call("cosim.api.work:gate", options, progress_cb, note)
-    finally:
-        close()
+    return shown_call("cosim.api.work:gate", options, progress, "gate", "s")
 
 
 def check_controller(fmu: str | Path, system: str | Path | None = None, role: str = "controller", *,

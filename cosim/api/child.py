@@ -43,6 +43,7 @@ from ..engine.errors import Error
 from ..engine.interrupt import INTERRUPT, Interrupted
 from ..engine.supervisor import die_with
 from .errors import InputError, RunInterrupted, in_api_terms
+from .progress import bar
 
 HEADER = struct.Struct("!Q")
 PROGRESS_EVERY_S = 0.1  # the child sends at most ten progress frames a second
@@ -217,6 +218,15 @@ def _picklable(kwargs: dict) -> None:
             pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
         except Exception as exc:  # noqa: BLE001 - any failure to pickle is the argument's
             raise InputError(f"{name}: {value!r} cannot be passed to the call's process ({exc})") from None
+
+
+def shown_call(target: str, kwargs: dict, progress: bool | None, label: str, unit: str = "") -> Any:
+    """`call` with a progress bar labelled `label` (see progress.wanted for when it is drawn)."""
+    drawn, note, close = bar(progress, label, unit)
+    try:
+        return call(target, kwargs, drawn, note)
+    finally:
+        close()
 
 
 def call(target: str, kwargs: dict, bar=None, note: Callable[[str], None] | None = None) -> Any:

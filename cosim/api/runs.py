@@ -11,9 +11,8 @@ from ..engine.pacing import MAX_FACTOR as REALTIME_MAX
 from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB, MIN_MEMORY_MB
 from ..jobs.gate_run import GATE_TIMEOUT
 from . import arguments as arg
-from .child import call
+from .child import shown_call
 from .errors import InputError
-from .progress import bar
 from .results import Simulation
 
 
@@ -66,11 +65,8 @@ def simulate(scenario: str | Path = "nominal", controller: str | Path | None = N
     options["timeout"], options["max_memory_mb"] = limits(timeout, max_memory_mb)
     if figures and out_dir is None:
         raise InputError("figures: they are files: give out_dir too")
-    progress_cb, note, close = bar(progress, f"simulate {Path(options['scenario']).stem}", "s")
-    try:
-        return call("cosim.api.work:simulate", options, progress_cb, note)
-    finally:
-        close()
+    return shown_call("cosim.api.work:simulate", options, progress, f"simulate {Path(options['scenario']).stem}",
+                      "s")
 
 
 def compare(scenario: str | Path = "nominal", controllers: str | Sequence[str | Path] = ("sacd", "nbc", "lqr"),
@@ -97,8 +93,4 @@ def compare(scenario: str | Path = "nominal", controllers: str | Sequence[str | 
                    jobs=arg.number("jobs", jobs, integer=True, low=1, strict=False), build_dir=build_folder(build_dir),
                    force=bool(force))
     options["timeout"], options["max_memory_mb"] = limits(timeout, max_memory_mb)
-    progress_cb, note, close = bar(progress, "compare", "runs")
-    try:
-        return call("cosim.api.work:compare", options, progress_cb, note)
-    finally:
-        close()
+    return shown_call("cosim.api.work:compare", options, progress, "compare", "runs")

@@ -14,9 +14,8 @@ from ..engine.master import SCHEMES
 from ..engine.supervisor import DEFAULT_MAX_MEMORY_MB
 from ..jobs.margins import CHANNELS, Criterion
 from . import arguments as arg
-from .child import call
+from .child import shown_call
 from .errors import InputError
-from .progress import bar
 from .runs import build_folder, limits
 
 DEFAULT_UNCERTAINTY = PROJECT_SCENARIOS / "uncertainty-default.toml"  # as the command line's
@@ -58,7 +57,7 @@ def margins(controller: str | Path = "lqr", scenario: str | Path = "small-step",
     the figures there; linear: also the linear prediction (LQR).
 
     >>> found = cosim.margins("lqr", channels="Phi", max_gain_db=6, tol_db=1, max_delay_ms=20, tol_ms=5,
-    ...                       progress=False)
+    ...                       stop_time=20, progress=False)
     >>> sorted(found["margins"]["Phi"])
     ['delay', 'gain_down', 'gain_up']
     """
@@ -79,11 +78,7 @@ def margins(controller: str | Path = "lqr", scenario: str | Path = "small-step",
     if criterion is not None:
         options["criterion"] = criterion
     options["timeout"], options["max_memory_mb"] = limits(timeout, max_memory_mb)
-    progress_cb, note, close = bar(progress, "margins", "trials")
-    try:
-        return call("cosim.api.work:margins", options, progress_cb, note)
-    finally:
-        close()
+    return shown_call("cosim.api.work:margins", options, progress, "margins", "trials")
 
 
 def campaign(scenario: str | Path = "nominal", controller: str | Path = "sacd", samples: int = 20,
@@ -116,8 +111,4 @@ def campaign(scenario: str | Path = "nominal", controller: str | Path = "sacd", 
     options["timeout"], options["max_memory_mb"] = limits(timeout, max_memory_mb)
     if options["timeout"] is None:
         raise InputError("timeout: a campaign's runs need one (seconds per run)")
-    progress_cb, note, close = bar(progress, "campaign", "runs")
-    try:
-        return call("cosim.api.work:campaign", options, progress_cb, note)
-    finally:
-        close()
+    return shown_call("cosim.api.work:campaign", options, progress, "campaign", "runs")
