@@ -41,12 +41,12 @@ DECOYS = ("json", "math", "numpy")
 
 @dataclass
 class Unpacked:
-    md: object
+    description: object  # the FMU's model description (FMPy's)
     folder: Path
 
     @property
     def ident(self) -> str:
-        return self.md.coSimulation.modelIdentifier
+        return self.description.coSimulation.modelIdentifier
 
     @property
     def library(self) -> Path:
@@ -54,7 +54,7 @@ class Unpacked:
 
     @property
     def vr(self) -> dict[str, int]:
-        return {v.name: v.valueReference for v in self.md.modelVariables}
+        return {v.name: v.valueReference for v in self.description.modelVariables}
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +82,7 @@ def fmpy_outputs(unpacked) -> dict[str, list[float]]:
 
 def fmpy_run(u: Unpacked, steps: int = STEPS) -> list[float]:
     vr = u.vr
-    s = FMU2Slave(guid=u.md.guid, unzipDirectory=str(u.folder), modelIdentifier=u.ident, instanceName="host")
+    s = FMU2Slave(guid=u.description.guid, unzipDirectory=str(u.folder), modelIdentifier=u.ident, instanceName="host")
     s.instantiate()
     s.setupExperiment(startTime=0.0)
     s.setReal([vr[k] for k in INPUTS], list(INPUTS.values()))
@@ -100,7 +100,7 @@ def fmpy_run(u: Unpacked, steps: int = STEPS) -> list[float]:
 def run_host(host: Path, u: Unpacked, env: dict[str, str], cwd: Path, steps: int = STEPS,
              library: Path | None = None) -> subprocess.CompletedProcess:
     vr = u.vr
-    return subprocess.run([str(host), str(library or u.library), u.md.guid, (u.folder / "resources").as_uri(),
+    return subprocess.run([str(host), str(library or u.library), u.description.guid, (u.folder / "resources").as_uri(),
                            str(steps), "0.001", *(f"{vr[k]}={v!r}" for k, v in INPUTS.items()), f"@{vr['Phi']}",
                            f"@{vr['delta_e']}"], capture_output=True, text=True, env=env, timeout=120, cwd=cwd)
 
@@ -170,7 +170,7 @@ def wrong_python(u: Unpacked, tmp_path: Path, missing: str) -> tuple[Unpacked, d
                   "library": str(gone / "lib" / Path(record["library"]).name)}
     else:  # a venv deleted since the build: its base interpreter is still there
         record = {**record, "executable": str(tmp_path / "deleted-venv" / "bin" / "python")}
-    copy = Unpacked(u.md, tmp_path / "copy")
+    copy = Unpacked(u.description, tmp_path / "copy")
     shutil.copytree(u.folder, copy.folder)
     copy.library.write_bytes(python_launcher(u.ident, record))
     return copy, record
@@ -225,7 +225,7 @@ def test_a_c_host_exits_without_touching_freed_memory(unpacked, host, tmp_path):
     u = unpacked["LqrController.fmu"]
     vr = u.vr
     proc = subprocess.run(["valgrind", f"--suppressions={ROOT / 'tests' / 'valgrind' / 'glibc.supp'}",
-                           "--error-exitcode=99", str(host), str(u.library), u.md.guid,
+                           "--error-exitcode=99", str(host), str(u.library), u.description.guid,
                            (u.folder / "resources").as_uri(), "10", "0.001",
                            *(f"{vr[k]}={v!r}" for k, v in INPUTS.items()), f"@{vr['Phi']}"],
                           capture_output=True, text=True, env={"PATH": SYSTEM_PATH}, timeout=600, cwd=tmp_path)

@@ -87,12 +87,12 @@ def campaign(scenario: str | Path = "nominal", controller: str | Path = "sacd", 
              timeout: float = 600.0, stop_time: float | None = None, max_memory_mb: float = DEFAULT_MAX_MEMORY_MB,
              build_dir: str | Path | None = None, dry_run: bool = False, force: bool = False,
              progress: bool | None = None) -> dict:
-    """A Monte Carlo robustness campaign on Dask, as `hfv-cosim campaign`: summary.json's content, with
-    runs.csv's rows under 'rows' (`pandas.DataFrame(summary["rows"])`).
+    """A Monte Carlo robustness campaign on Dask, as `hfv-cosim campaign`: summary.json's content, with every
+    run's row under 'rows', flat and typed (`pandas.DataFrame(summary["rows"])`).
 
-    uncertainty: an uncertainty-set file (default: the bundled one, `hfv-cosim init` copies it); out_dir: where runs.csv, the
-    summary and the figures go; the same call with the same out_dir resumes an interrupted campaign
-    (without it they go to a temporary folder); dry_run: check and draw, run nothing.
+    uncertainty: an uncertainty-set file (default: the bundled one, `hfv-cosim init` copies it); out_dir:
+    where runs.csv, the summary and the figures go; the same call with the same out_dir resumes an
+    interrupted campaign (without it they go to a temporary folder); dry_run: check and draw, run nothing.
 
     >>> summary = cosim.campaign("nominal", "lqr", samples=2, stop_time=1, progress=False)
     >>> summary["runs"], len(summary["rows"])
