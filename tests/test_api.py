@@ -127,18 +127,25 @@ def test_a_bad_argument_is_a_one_line_error_before_anything_runs_as_on_the_comma
     ({"scenario": None}, "scenario: is required"),
     ({"controller": 3}, "controller: expected a name or a path (str or Path), got int 3"),
     ({"build_dir": "/proc/nope"}, "build_dir: /proc/nope cannot be made"),
-    ({"channels": "Phi"}, None),  # not simulate's: TypeError below
 ])
 def test_every_refusal_is_a_cosim_error_in_the_apis_terms(cli_env, kwargs, message):
-    if "channels" in kwargs:
-        with pytest.raises(TypeError):
-            cosim.simulate(**kwargs)
-        return
     with pytest.raises(cosim.Error) as caught:
         cosim.simulate(stop_time=0.1, progress=False, **kwargs)
     text = str(caught.value)
     assert message in text and "\n" not in text and "--" not in text, text
     assert isinstance(caught.value, cosim.ConfigError)
+
+
+def test_a_list_of_names_is_one_string_all_or_a_sequence():
+    from cosim.api.arguments import names
+    from cosim.jobs.margins import CHANNELS
+
+    assert names("channels", "Phi", choices=CHANNELS, all_word="all") == ["Phi"]
+    assert names("channels", "all", choices=CHANNELS, all_word="all") == list(CHANNELS)
+    assert names("channels", ("delta_e", "Phi"), choices=CHANNELS) == ["delta_e", "Phi"]
+    assert names("controllers", "lqr, sacd") == ["lqr", "sacd"]
+    with pytest.raises(cosim.InputError, match="channels: 'P' is not one of Phi, delta_e"):
+        names("channels", "P", choices=CHANNELS, all_word="all")
 
 
 def test_str_path_and_numpy_values_are_taken_wherever_a_name_a_path_or_a_number_is(cli_env):
@@ -260,14 +267,18 @@ print("done", len(done), flush=True)
 def test_ctrl_c_raises_keyboard_interrupt_with_the_partial_simulation_and_the_loop_stops(cli_env, where):
     script = cli_env / "loop.py"
     script.write_text(INTERRUPTED_LOOP)
+    temp = cli_env / "tmp"  # the calls' scratch and supervision folders: every one removed however it ended
+    temp.mkdir()
     proc = subprocess.Popen([sys.executable, str(script), where], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=cli_env, env=script_env(Path(os.environ["HFV_COSIM_BUILD_DIR"])))
+                            text=True, cwd=cli_env, env=dict(script_env(Path(os.environ["HFV_COSIM_BUILD_DIR"])),
+                                                             TMPDIR=str(temp)))
     assert proc.stdout.readline().strip() == "ready"
     time.sleep(3.0)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err[-3000:]
     assert out.splitlines() == ["raised RunInterrupted interrupted True True", "done 0"], (out, err[-2000:])
+    assert list(temp.iterdir()) == []
 
 
 @pytest.mark.parametrize("progress", [True, False, None])

@@ -19,8 +19,7 @@ from ..jobs.run_size import FORCE_HINT
 
 # The command line's options whose argument has another name; every other --some-option is some_option.
 RENAMED = {"--set": "parameters", "--param": "parameters", "--out": "out_dir", "--channel": "channels",
-           "--max-memory": "max_memory_mb", "--fmu": "fmu", "--controllers": "controllers", "--static": "static=True",
-           "--force": "force=True"}
+           "--max-memory": "max_memory_mb", "--static": "static=True", "--force": "force=True"}
 _OPTION = re.compile(r"(?<![\w-])--([a-z][a-z0-9-]*)")
 
 

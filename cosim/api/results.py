@@ -46,10 +46,6 @@ class Simulation:
         """Each FMU's call-time statistics (metrics.json's step_timing), also for a run that died."""
         return self.metrics.get("step_timing", {})
 
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
-
     def flat_metrics(self) -> dict:
         """Every scalar of the metrics under a dotted name ('V_err_max', 'step_timing.plant.p99_us', ...):
         one row of a table, as pandas.DataFrame([sim.flat_metrics()]) makes it."""
